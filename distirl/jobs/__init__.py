@@ -1,0 +1,62 @@
+"""Job registry: a YAML's ``job:`` key names one of these; each job module is imported lazily.
+
+A job module exposes ``JOB = Job(config_cls=..., run=...)``. ``config_cls`` is a frozen dataclass
+whose fields include ``job: str`` and ``run: RunConfig``; ``run(cfg, folder, ctx)`` trains or
+solves, logs through ``folder`` and returns the job's own summary keys (a dict of plain values).
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from distirl.config import ConfigError
+
+#: job name -> module that defines ``JOB``
+JOB_MODULES: dict[str, str] = {
+    "ppo": "distirl.jobs.rl",
+    "easy21_qlearning": "distirl.jobs.tabular",
+    "easy21_mc": "distirl.jobs.tabular",
+    "easy21_sarsa_lambda": "distirl.jobs.tabular",
+    "easy21_policy_iteration": "distirl.jobs.tabular",
+    "easy21_value_iteration": "distirl.jobs.tabular",
+    "irl_linear": "distirl.jobs.irl",
+    "irl_app": "distirl.jobs.irl",
+    "irl_mmp": "distirl.jobs.irl",
+    "irl_maxent": "distirl.jobs.irl",
+    "irl_deep_maxent": "distirl.jobs.irl",
+}
+
+
+@dataclass(frozen=True)
+class JobContext:
+    """How the command line asked the job to run."""
+
+    workers: int | None = None
+    """``--workers``: number of rollout workers, overriding the config; None keeps the config's."""
+    serial: bool = False
+    """``--serial``: run every actor in this process, without Ray."""
+    address: str | None = None
+    """``--address``: join this Ray cluster (``auto`` for a running local one)."""
+    resume: Path | None = None
+    """``--resume``: run folder to continue from its last checkpoint."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """A config dataclass and the function that runs it."""
+
+    config_cls: type
+    run: Callable[[Any, Any, JobContext], dict[str, Any]]
+
+
+def get_job(name: str, source: str = "<config>") -> Job:
+    """The registered job called ``name``; a ConfigError lists the known names otherwise."""
+    if name not in JOB_MODULES:
+        raise ConfigError(f"unknown job {name!r} (key 'job' in {source}); known jobs: {sorted(JOB_MODULES)}")
+    module = importlib.import_module(JOB_MODULES[name])
+    jobs = getattr(module, "JOBS", None)
+    if isinstance(jobs, dict):
+        return jobs[name]
+    return module.JOB

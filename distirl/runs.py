@@ -1,0 +1,180 @@
+"""Run folders: ``runs/<name>/`` with config.yaml, metrics.csv, TensorBoard events, summary.json,
+checkpoints/ and plots."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import yaml
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of the libraries a result depends on (those importable here)."""
+    import importlib.metadata as md
+
+    out = {}
+    for name in ("ray", "torch", "gymnasium", "mujoco", "numpy", "cvxpy", "pyzmq"):
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+class RunFolder:
+    """One run's output folder; metrics go to CSV and TensorBoard at once."""
+
+    def __init__(self, path: str | Path, *, tensorboard: bool = True) -> None:
+        self.path = Path(path)
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.checkpoints = self.path / "checkpoints"
+        self.checkpoints.mkdir(exist_ok=True)
+        self.metrics_path = self.path / "metrics.csv"
+        self.rows: list[dict[str, Any]] = self._read_rows()
+        self._columns: list[str] = list(self.rows[0].keys()) if self.rows else []
+        self._tb = None
+        self._tensorboard = tensorboard
+        self.started = time.time()
+
+    @classmethod
+    def create(cls, out: str | Path, name: str, job: str, **kwargs: Any) -> "RunFolder":
+        """A new folder ``out/name`` (``out/<job>-<timestamp>`` when name is empty)."""
+        if not name:
+            name = f"{job}-{time.strftime('%Y%m%d-%H%M%S')}"
+        path = Path(out) / name
+        if (path / "metrics.csv").exists():
+            path = Path(out) / f"{name}-{time.strftime('%H%M%S')}"
+        return cls(path, **kwargs)
+
+    def _read_rows(self) -> list[dict[str, Any]]:
+        if not self.metrics_path.exists():
+            return []
+        with self.metrics_path.open() as fh:
+            return [{k: _parse(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+    def write_config(self, data: Mapping[str, Any]) -> None:
+        """Write the resolved config as ``config.yaml``."""
+        (self.path / "config.yaml").write_text(yaml.safe_dump(dict(data), sort_keys=False))
+
+    def log(self, step: int, metrics: Mapping[str, Any]) -> None:
+        """Append one row of scalar metrics at ``step`` (env steps, or episodes for tabular jobs)."""
+        row = {"step": int(step)}
+        row.update({k: _scalar(v) for k, v in metrics.items() if _scalar(v) is not None})
+        self.rows.append(row)
+        new_cols = [k for k in row if k not in self._columns]
+        if new_cols or not self.metrics_path.exists():
+            self._columns += new_cols
+            self._rewrite_csv()
+        else:
+            with self.metrics_path.open("a", newline="") as fh:
+                csv.DictWriter(fh, self._columns).writerow(row)
+        writer = self._writer()
+        if writer is not None:
+            for k, v in row.items():
+                if k != "step" and isinstance(v, (int, float)):
+                    writer.add_scalar(k, v, step)
+
+    def _rewrite_csv(self) -> None:
+        with self.metrics_path.open("w", newline="") as fh:
+            w = csv.DictWriter(fh, self._columns)
+            w.writeheader()
+            w.writerows(self.rows)
+
+    def _writer(self) -> Any:
+        if not self._tensorboard:
+            return None
+        if self._tb is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(self.path / "tb"))
+        return self._tb
+
+    def write_summary(self, summary: Mapping[str, Any]) -> dict[str, Any]:
+        """Write ``summary.json`` with the job's keys plus wall time and library versions."""
+        out = {"wall_s": round(time.time() - self.started, 3)}
+        out.update({k: _jsonable(v) for k, v in summary.items()})
+        out.setdefault("versions", library_versions())
+        (self.path / "summary.json").write_text(json.dumps(out, indent=2, sort_keys=True))
+        return out
+
+    def plot(
+        self,
+        y: str | Sequence[str],
+        *,
+        x: str = "step",
+        filename: str = "learning_curve.png",
+        hlines: Mapping[str, float] | None = None,
+        title: str = "",
+    ) -> Path | None:
+        """Plot metric columns ``y`` against ``x`` from metrics.csv; horizontal reference lines."""
+        ys = [y] if isinstance(y, str) else list(y)
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 4))
+        drawn = False
+        for col in ys:
+            pts = [(r[x], r[col]) for r in self.rows if _finite(r.get(col)) and _finite(r.get(x))]
+            if pts:
+                ax.plot(*zip(*pts), label=col)
+                drawn = True
+        for label, value in (hlines or {}).items():
+            ax.axhline(value, linestyle="--", color="grey", linewidth=1)
+            ax.annotate(label, (0, value), fontsize=8, color="grey")
+        ax.set_xlabel(x)
+        ax.set_title(title or self.path.name)
+        if drawn:
+            ax.legend()
+        fig.tight_layout()
+        path = self.path / filename
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        return path
+
+    def close(self) -> None:
+        """Flush TensorBoard events."""
+        if self._tb is not None:
+            self._tb.close()
+            self._tb = None
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def _scalar(v: Any) -> Any:
+    if hasattr(v, "item") and getattr(v, "size", 1) == 1:
+        v = v.item()
+    if isinstance(v, bool):
+        return int(v)
+    if isinstance(v, (int, float, str)):
+        return v
+    return None
+
+
+def _parse(v: str) -> Any:
+    if v is None or v == "":
+        return None
+    try:
+        f = float(v)
+    except ValueError:
+        return v
+    return int(f) if f.is_integer() and "." not in v and "e" not in v.lower() else f
+
+
+def _jsonable(v: Any) -> Any:
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
