@@ -1,0 +1,98 @@
+"""Expert demonstrations on a tabular MDP: sampling from a policy and empirical statistics."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from distirl.envs.tabular_mdp import MDPError, TabularMDP, validate_trajectories
+from distirl.irl.solve import value_iteration
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """M trajectories of T steps as state and action indices."""
+
+    states: np.ndarray
+    """State indices, shape (M, T), int64."""
+    actions: np.ndarray
+    """Action indices, shape (M, T), int64 (the action taken in ``states[:, t]``)."""
+
+    def __post_init__(self) -> None:
+        s = np.asarray(self.states)
+        a = np.asarray(self.actions)
+        if s.ndim != 2 or s.shape != a.shape:
+            raise MDPError(f"arrays 'states' {s.shape} and 'actions' {a.shape} must share one (M, T) shape")
+
+    @property
+    def n(self) -> int:
+        """Number of trajectories M."""
+        return self.states.shape[0]
+
+    def checked(self, mdp: TabularMDP) -> "Demonstrations":
+        """This set, validated against ``mdp`` (states and actions in range)."""
+        s, a = validate_trajectories(mdp, self.states, self.actions)
+        return Demonstrations(states=s, actions=a)
+
+    def head(self, m: int) -> "Demonstrations":
+        """The first ``m`` trajectories."""
+        return Demonstrations(states=self.states[:m], actions=self.actions[:m])
+
+
+def boltzmann_policy(Q: np.ndarray, beta: float) -> np.ndarray:
+    """``pi(a|s) proportional to exp(beta Q(s, a))``, shape (S, A)."""
+    z = beta * (Q - Q.max(axis=1, keepdims=True))
+    e = np.exp(z)
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def expert_policy(mdp: TabularMDP, r: np.ndarray, *, kind: str = "optimal", beta: float = 10.0) -> np.ndarray:
+    """Expert under reward ``r``: greedy optimal or Boltzmann-rational in the optimal Q."""
+    _, Q = value_iteration(mdp, r)
+    if kind == "optimal":
+        from distirl.irl.solve import greedy_policy
+
+        return greedy_policy(Q)
+    if kind == "boltzmann":
+        return boltzmann_policy(Q, beta)
+    raise MDPError(f"expert kind must be 'optimal' or 'boltzmann', got {kind!r}")
+
+
+def sample_trajectories(mdp: TabularMDP, pi: np.ndarray, n: int, length: int,
+                        rng: np.random.Generator) -> Demonstrations:
+    """Roll ``n`` trajectories of ``length`` steps from p0 under policy ``pi`` (vectorised over n)."""
+    S, A = mdp.n_states, mdp.n_actions
+    cum_pi = np.cumsum(pi, axis=1)
+    cum_P = np.cumsum(mdp.P, axis=2)
+    states = np.zeros((n, length), dtype=np.int64)
+    actions = np.zeros((n, length), dtype=np.int64)
+    s = np.minimum(np.searchsorted(np.cumsum(mdp.p0), rng.random(n), side="right"), S - 1)
+    for t in range(length):
+        a = np.minimum((cum_pi[s] < rng.random(n)[:, None]).sum(axis=1), A - 1)
+        states[:, t], actions[:, t] = s, a
+        s = np.minimum((cum_P[s, a] < rng.random(n)[:, None]).sum(axis=1), S - 1)
+    return Demonstrations(states=states, actions=actions)
+
+
+def feature_counts(features: np.ndarray, states: np.ndarray, discount: float = 1.0) -> np.ndarray:
+    """Mean over trajectories of ``sum_t discount^t phi(s_t)`` (Ziebart's f-tilde; Abbeel's mu_E)."""
+    T = states.shape[1]
+    w = discount ** np.arange(T)
+    return np.einsum("t,mtk->k", w, features[states]) / states.shape[0]
+
+
+def empirical_svf(n_states: int, states: np.ndarray, discount: float = 1.0) -> np.ndarray:
+    """Mean over trajectories of ``sum_t discount^t [s_t = s]``, shape (S,)."""
+    T = states.shape[1]
+    w = np.broadcast_to(discount ** np.arange(T), states.shape)
+    return np.bincount(states.ravel(), weights=w.ravel(), minlength=n_states) / states.shape[0]
+
+
+def empirical_sa_visitation(n_states: int, n_actions: int, demos: Demonstrations,
+                            discount: float = 1.0) -> np.ndarray:
+    """Mean over trajectories of ``sum_t discount^t [s_t = s, a_t = a]``, shape (S, A)."""
+    T = demos.states.shape[1]
+    w = np.broadcast_to(discount ** np.arange(T), demos.states.shape)
+    idx = (demos.states * n_actions + demos.actions).ravel()
+    counts = np.bincount(idx, weights=w.ravel(), minlength=n_states * n_actions)
+    return counts.reshape(n_states, n_actions) / demos.n

@@ -1,0 +1,233 @@
+"""Maximum (causal) entropy IRL with known dynamics: log-space soft value iteration (backward pass),
+expected state visitation frequencies (forward pass) and the exact gradient.
+
+References: Ziebart, Maas, Bagnell & Dey (2008) 'Maximum Entropy Inverse Reinforcement Learning',
+Algorithm 1; Ziebart (2010, thesis) ch. 6 for the causal (soft Bellman) form used here:
+``Q_t(s, a) = r(s) + sum_s' P(s'|s, a) V_{t+1}(s')``, ``V_t(s) = log sum_a exp Q_t(s, a)``.
+Working with V = log Z instead of Z keeps long horizons free of overflow.
+The objective maximised is the MaxEnt dual ``L(theta) = theta . f_tilde - sum_s p0(s) V_0(s)``,
+whose gradient is exactly ``f_tilde - sum_s D_s phi(s)`` (expert minus expected feature counts).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from distirl.envs.tabular_mdp import MDPError, TabularMDP
+
+
+def logsumexp(x: np.ndarray, axis: int) -> np.ndarray:
+    """``log sum exp x`` along ``axis``, shifted by the maximum for stability."""
+    m = np.max(x, axis=axis, keepdims=True)
+    return np.squeeze(m, axis=axis) + np.log(np.sum(np.exp(x - m), axis=axis))
+
+
+def soft_value_iteration_finite(mdp: TabularMDP, r: np.ndarray, T: int) -> tuple[np.ndarray, np.ndarray]:
+    """Backward pass over T steps: returns (log_pi (T, S, A), V_0 (S,)); undiscounted, V_T = 0."""
+    S, A = mdp.n_states, mdp.n_actions
+    P = mdp.P_sparse()
+    log_pi = np.empty((T, S, A))
+    V = np.zeros(S)
+    for t in range(T - 1, -1, -1):
+        Q = r[:, None] + (P @ V).reshape(S, A)
+        V = logsumexp(Q, axis=1)
+        log_pi[t] = Q - V[:, None]
+    return log_pi, V
+
+
+def expected_svf_finite(mdp: TabularMDP, log_pi: np.ndarray) -> np.ndarray:
+    """Forward pass: ``D_s = sum_{t<T} D_{s,t}`` with ``D_{.,0} = p0`` (Ziebart 2008, Alg. 1)."""
+    PT = mdp.P_sparse().T.tocsr()
+    D = mdp.p0.copy()
+    total = D.copy()
+    for t in range(log_pi.shape[0] - 1):
+        D = PT @ (D[:, None] * np.exp(log_pi[t])).ravel()
+        total += D
+    return total
+
+
+def soft_value_iteration_discounted(mdp: TabularMDP, r: np.ndarray, *, tol: float = 1e-12,
+                                    max_iter: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
+    """Infinite-horizon soft values ``V = log sum_a exp(r + gamma P V)``: (log_pi (S, A), V (S,))."""
+    S, A = mdp.n_states, mdp.n_actions
+    P = mdp.P_sparse()
+    V = np.zeros(S)
+    for _ in range(max_iter):
+        Q = r[:, None] + mdp.discount * (P @ V).reshape(S, A)
+        V_new = logsumexp(Q, axis=1)
+        done = np.max(np.abs(V_new - V)) < tol
+        V = V_new
+        if done:
+            break
+    Q = r[:, None] + mdp.discount * (P @ V).reshape(S, A)
+    return Q - V[:, None], V
+
+
+def expected_svf_discounted(mdp: TabularMDP, log_pi: np.ndarray) -> np.ndarray:
+    """Discounted visitation ``D = p0 + gamma P_pi^T D``, solved exactly (sparse LU)."""
+    S, A = mdp.n_states, mdp.n_actions
+    weights = sp.diags(np.exp(log_pi).ravel()) @ mdp.P_sparse()
+    summer = sp.kron(sp.eye(S), np.ones((1, A)), format="csr")
+    P_pi = (summer @ weights).tocsc()
+    M = sp.eye(S, format="csc") - mdp.discount * P_pi.T
+    return spla.spsolve(M.tocsc(), mdp.p0)
+
+
+def maxent_pass(mdp: TabularMDP, r: np.ndarray, *, variant: str = "finite",
+                T: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One backward + forward pass: (expected SVF D (S,), V_0 (S,), log_pi)."""
+    if variant == "finite":
+        log_pi, V = soft_value_iteration_finite(mdp, r, mdp.horizon if T is None else T)
+        return expected_svf_finite(mdp, log_pi), V, log_pi
+    if variant == "discounted":
+        log_pi, V = soft_value_iteration_discounted(mdp, r)
+        return expected_svf_discounted(mdp, log_pi), V, log_pi
+    raise MDPError(f"MaxEnt variant must be 'finite' or 'discounted', got {variant!r}")
+
+
+def maxent_objective_and_svf(mdp: TabularMDP, r: np.ndarray, svf_expert: np.ndarray, *,
+                             variant: str = "finite", T: int | None = None) -> tuple[float, np.ndarray]:
+    """Dual objective ``sum_s svf_E(s) r(s) - p0 . V_0`` and its gradient in r, ``svf_E - D``."""
+    D, V, _ = maxent_pass(mdp, r, variant=variant, T=T)
+    return float(svf_expert @ r - mdp.p0 @ V), svf_expert - D
+
+
+def maxent_gradient(mdp: TabularMDP, theta: np.ndarray, f_expert: np.ndarray, *,
+                    variant: str = "finite", features: np.ndarray | None = None,
+                    T: int | None = None) -> tuple[float, np.ndarray]:
+    """Objective ``theta . f_tilde - p0 . V_0`` and exact gradient ``f_tilde - D^T phi`` in theta."""
+    phi = mdp.features if features is None else features
+    r = phi @ theta
+    D, V, _ = maxent_pass(mdp, r, variant=variant, T=T)
+    return float(theta @ f_expert - mdp.p0 @ V), f_expert - D @ phi
+
+
+@dataclass(frozen=True)
+class AdamConfig:
+    """Adam step (Kingma & Ba 2015) used for gradient ascent on IRL objectives."""
+
+    lr: float = 0.1
+    """Step size alpha."""
+    beta1: float = 0.9
+    """First-moment decay."""
+    beta2: float = 0.999
+    """Second-moment decay."""
+    eps: float = 1e-8
+    """Denominator offset."""
+
+
+class AdamAscent:
+    """Plain-numpy Adam for maximisation."""
+
+    def __init__(self, cfg: AdamConfig, shape: tuple[int, ...]) -> None:
+        self.cfg = cfg
+        self.m = np.zeros(shape)
+        self.v = np.zeros(shape)
+        self.t = 0
+
+    def step(self, x: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Return ``x`` moved along ascent direction ``g``."""
+        c = self.cfg
+        self.t += 1
+        self.m = c.beta1 * self.m + (1 - c.beta1) * g
+        self.v = c.beta2 * self.v + (1 - c.beta2) * g * g
+        m_hat = self.m / (1 - c.beta1 ** self.t)
+        v_hat = self.v / (1 - c.beta2 ** self.t)
+        return x + c.lr * m_hat / (np.sqrt(v_hat) + c.eps)
+
+
+class GradientAscent:
+    """Plain gradient ascent ``x + lr * g``."""
+
+    def __init__(self, lr: float) -> None:
+        self.lr = lr
+
+    def step(self, x: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Return ``x + lr * g``."""
+        return x + self.lr * g
+
+
+def make_ascent(name: str, lr: float, shape: tuple[int, ...]) -> GradientAscent | AdamAscent:
+    """Optimizer by name: 'gd' or 'adam'."""
+    if name == "gd":
+        return GradientAscent(lr)
+    if name == "adam":
+        return AdamAscent(AdamConfig(lr=lr), shape)
+    raise MDPError(f"optimizer must be 'gd' or 'adam', got {name!r}")
+
+
+@dataclass(frozen=True)
+class MaxEntConfig:
+    """MaxEnt IRL with a linear reward ``r = phi @ theta``."""
+
+    variant: Literal["finite", "discounted"] = "finite"
+    """'finite': horizon-T undiscounted pass; 'discounted': infinite horizon with the MDP's gamma."""
+    iterations: int = 200
+    """Gradient steps."""
+    lr: float = 0.1
+    """Step size."""
+    optimizer: Literal["gd", "adam"] = "gd"
+    """'gd': plain gradient ascent; 'adam': Adam."""
+    l2: float = 0.0
+    """L2 penalty on theta (subtracted from the objective as l2/2 ||theta||^2)."""
+    log_every: int = 10
+    """Record objective and gradient norm every this many iterations."""
+
+    def __post_init__(self) -> None:
+        if self.iterations < 1:
+            raise MDPError(f"maxent.iterations must be >= 1, got {self.iterations}")
+        if self.lr <= 0:
+            raise MDPError(f"maxent.lr must be > 0, got {self.lr}")
+
+
+@dataclass(frozen=True)
+class IRLResult:
+    """What an IRL algorithm learned, and its trace."""
+
+    reward: np.ndarray
+    """Learned reward over states (S,)."""
+    weights: np.ndarray | None
+    """Learned weights (K,) where the reward is linear in features."""
+    history: tuple[dict, ...]
+    """Per-logged-iteration metrics."""
+    status: str = "ok"
+    """'ok', or the solver status that stopped the algorithm."""
+    info: dict | None = None
+    """Algorithm-specific extras (e.g. APP's feature-matching error)."""
+
+
+class MaxEntIRL:
+    """Linear-reward MaxEnt IRL by gradient ascent on the dual (Ziebart et al. 2008)."""
+
+    def __init__(self, mdp: TabularMDP, cfg: MaxEntConfig) -> None:
+        self.mdp = mdp
+        self.cfg = cfg
+
+    def expert_counts(self, states: np.ndarray) -> np.ndarray:
+        """Expert feature counts: undiscounted (finite) or discounted, per the variant."""
+        from distirl.irl.demos import feature_counts
+
+        gamma = 1.0 if self.cfg.variant == "finite" else self.mdp.discount
+        return feature_counts(self.mdp.features, states, gamma)
+
+    def fit(self, states: np.ndarray) -> IRLResult:
+        """Learn theta from demonstration states (M, T); T should equal the MDP horizon (finite)."""
+        from distirl.envs.tabular_mdp import validate_trajectories
+
+        states, _ = validate_trajectories(self.mdp, states)
+        f_E = self.expert_counts(states)
+        theta = np.zeros(self.mdp.n_features)
+        opt = make_ascent(self.cfg.optimizer, self.cfg.lr, theta.shape)
+        history = []
+        for it in range(self.cfg.iterations):
+            obj, g = maxent_gradient(self.mdp, theta, f_E, variant=self.cfg.variant, T=states.shape[1])
+            obj -= 0.5 * self.cfg.l2 * float(theta @ theta)
+            g = g - self.cfg.l2 * theta
+            if it % self.cfg.log_every == 0 or it == self.cfg.iterations - 1:
+                history.append({"iteration": it, "objective": obj, "grad_norm": float(np.linalg.norm(g))})
+            theta = opt.step(theta, g)
+        return IRLResult(reward=self.mdp.features @ theta, weights=theta, history=tuple(history))
