@@ -1,0 +1,85 @@
+"""Ray actor around :class:`~distirl.rl.learner.Learner`: PULLs fragments, updates, serves weights."""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import ray
+
+from distirl.rl.learner import Learner
+from distirl.transport.channel import TrajectoryReceiver, TransportConfig
+
+
+def bind_host(multi_node: bool) -> str:
+    """Loopback on one node; this node's IP when the cluster has several."""
+    return ray.util.get_node_ip_address() if multi_node else "127.0.0.1"
+
+
+@ray.remote
+class LearnerWorker:
+    """The central learner: one PULL socket, the algorithm, the policy versions."""
+
+    def __init__(self, *, learner_kwargs: dict[str, Any], transport: TransportConfig, multi_node: bool) -> None:
+        self.learner = Learner(**learner_kwargs)
+        self.receiver = TrajectoryReceiver(bind_host(multi_node), transport)
+        self.wait_s = 0.0
+        self.update_s = 0.0
+
+    def endpoint(self) -> str:
+        """Address rollout workers connect to."""
+        return self.receiver.endpoint
+
+    def train_step(self, timeout_s: float = 30.0) -> dict[str, Any] | None:
+        """Pull until a batch is ready, then update; None when ``timeout_s`` passed without one."""
+        t0 = time.perf_counter()
+        deadline = t0 + timeout_s
+        while not self.learner.ready():
+            left_ms = int(max(0.0, deadline - time.perf_counter()) * 1000)
+            if left_ms == 0:
+                self.wait_s += time.perf_counter() - t0
+                return None
+            fragment = self.receiver.recv(min(left_ms, 200))
+            if fragment is not None:
+                self.learner.add(fragment)
+        t1 = time.perf_counter()
+        metrics = self.learner.update()
+        t2 = time.perf_counter()
+        self.wait_s += t1 - t0
+        self.update_s += t2 - t1
+        metrics.update(self.counters(), update_s=t2 - t1, wait_s=t1 - t0)
+        return metrics
+
+    def drain(self, timeout_ms: int = 100) -> int:
+        """Receive and admit whatever is queued (no update); returns fragments taken."""
+        n = 0
+        while (fragment := self.receiver.recv(timeout_ms)) is not None:
+            self.learner.add(fragment)
+            n += 1
+        return n
+
+    def counters(self) -> dict[str, Any]:
+        """Transport and staleness counters."""
+        dec = self.receiver.decoder
+        out = {"dropped_messages": dec.num_rejected, "received_messages": dec.received,
+               "bytes_received": self.receiver.bytes_received, "dropped_stale": self.learner.dropped_stale,
+               "env_steps": self.learner.env_steps, "learner_wait_s": self.wait_s, "learner_update_s": self.update_s}
+        out.update({f"rejected_{k}": v for k, v in dec.rejected.items()})
+        return out
+
+    def get_weights(self) -> tuple[int, dict[str, np.ndarray]]:
+        """(version, weights) for a broadcast."""
+        return self.learner.version, self.learner.weights()
+
+    def evaluate(self, episodes: int | None = None) -> float:
+        """Evaluation return of the current policy."""
+        return self.learner.evaluate(episodes)
+
+    def state(self) -> bytes:
+        """Checkpoint bytes."""
+        return self.learner.state()
+
+    def load_state(self, data: bytes) -> int:
+        """Restore a checkpoint; returns the restored version."""
+        self.learner.load_state(data)
+        return self.learner.version

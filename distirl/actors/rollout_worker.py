@@ -1,0 +1,101 @@
+"""Ray actor around :class:`~distirl.rl.rollout.Sampler`: samples forever, PUSHes fragments."""
+from __future__ import annotations
+
+import threading
+import warnings
+import time
+from typing import Any
+
+import numpy as np
+import ray
+
+from distirl.envs.make import EnvConfig
+from distirl.nets.policy import PolicyConfig
+from distirl.rl.rollout import RolloutConfig, Sampler
+from distirl.transport.channel import TrajectorySender, TransportConfig
+
+
+@ray.remote(max_concurrency=2)
+class RolloutWorker:
+    """One rollout worker: a vector env, a CPU policy copy and a PUSH socket to the learner.
+
+    ``run`` loops on one thread; ``set_weights`` and ``stop`` arrive on the other and take effect
+    between fragments.
+    """
+
+    def __init__(self, *, env: EnvConfig, policy: PolicyConfig, rollout: RolloutConfig,
+                 transport: TransportConfig, actor_id: int, seed: int, endpoint: str,
+                 fail_at_step: int = -1, fragments_per_version: int = 0, lookahead: int = 1) -> None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            restarted = ray.get_runtime_context().was_current_actor_reconstructed
+        # A restarted worker gets fresh seeds and no injected fault, so it does not replay its death.
+        seed = seed + (7919 if restarted else 0)
+        self.sampler = Sampler(env=env, policy=policy, rollout=rollout, actor_id=actor_id, seed=seed,
+                               fail_at_step=-1 if restarted else fail_at_step)
+        self.sender = TrajectorySender(endpoint, transport)
+        self.restarted = restarted
+        self._pending: tuple[int, Any] | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._new_weights = threading.Event()
+        self.fragments_per_version = fragments_per_version
+        self.lookahead = lookahead
+        self._first_version: int | None = None
+        self.send_s = 0.0
+        self.sample_s = 0.0
+
+    def set_weights(self, payload: tuple[int, dict[str, np.ndarray]]) -> None:
+        """Stage ``(version, weights)``; the sampling loop adopts them before its next fragment."""
+        with self._lock:
+            self._pending = payload
+        self._new_weights.set()
+
+    def run(self, max_fragments: int = -1) -> dict[str, Any]:
+        """Sample and send until ``stop`` (or ``max_fragments``); returns timing counters."""
+        sent = 0
+        while not self._stop.is_set() and (max_fragments < 0 or sent < max_fragments):
+            with self._lock:
+                pending, self._pending = self._pending, None
+            if pending is not None:
+                self.sampler.set_weights(*pending)
+                if self._first_version is None:
+                    self._first_version = pending[0]
+            if not self._may_send(sent):
+                self._new_weights.wait(0.5)
+                self._new_weights.clear()
+                continue
+            t0 = time.perf_counter()
+            fragment = self.sampler.sample()
+            t1 = time.perf_counter()
+            self.sender.send(fragment)
+            self.send_s += time.perf_counter() - t1
+            self.sample_s += t1 - t0
+            sent += 1
+        return self.stats()
+
+    def _may_send(self, sent: int) -> bool:
+        """Credit rule: at most ``fragments_per_version`` per version, ``lookahead`` versions ahead.
+
+        This keeps an on-policy learner fed without letting fast workers sample data it would
+        drop as stale; 0 disables the rule.
+        """
+        if self.fragments_per_version <= 0:
+            return True
+        if self._first_version is None:
+            return False
+        versions = self.sampler.policy_version - self._first_version + 1 + self.lookahead
+        return sent < self.fragments_per_version * versions
+
+    def stats(self) -> dict[str, Any]:
+        """Steps sampled, seconds sampling and sending, whether this incarnation is a restart."""
+        return {"steps": self.sampler.steps, "sample_s": self.sample_s, "send_s": self.send_s,
+                "restarted": self.restarted, "policy_version": self.sampler.policy_version}
+
+    def stop(self) -> None:
+        """Ask the loop to finish after the current fragment."""
+        self._stop.set()
+
+    def ping(self) -> bool:
+        """Liveness check."""
+        return True

@@ -1,0 +1,196 @@
+"""The driver loop shared by the serial and Ray backends: update, broadcast, evaluate, log, checkpoint."""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from distirl.config import RunConfig
+from distirl.envs.make import EnvConfig
+from distirl.nets.policy import PolicyConfig
+from distirl.rl.learner import EvalConfig, LearnerConfig
+from distirl.rl.ppo import PPOConfig
+from distirl.rl.rollout import RolloutConfig
+from distirl.transport.channel import TransportConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class WorkersConfig:
+    """How many rollout workers, their resources, restarts and injected faults."""
+
+    num_workers: int = 2
+    """Rollout workers (``--workers`` overrides)."""
+    max_restarts: int = 3
+    """Ray restarts per worker; -1 for unlimited."""
+    worker_cpus: float = 0.0
+    """CPUs reserved per worker; 0 means min(1, cluster CPUs / workers)."""
+    learner_cpus: float = 0.0
+    """CPUs reserved for the learner (0 lets it share the machine)."""
+    step_timeout_s: float = 60.0
+    """A learner update waits this long for data before the driver checks worker health."""
+    fail_worker: int = -1
+    """Fault injection: index of a worker whose sampler raises at ``fail_at_step`` (tests)."""
+    fail_at_step: int = -1
+    """Fault injection: the step at which that worker raises."""
+
+    def __post_init__(self) -> None:
+        if self.num_workers < 1:
+            raise ValueError(f"workers.num_workers must be >= 1, got {self.num_workers}")
+
+
+@dataclass(frozen=True)
+class RLJobConfig:
+    """A policy-optimisation job: PPO on one environment with N rollout workers."""
+
+    job: str = "ppo"
+    run: RunConfig = RunConfig()
+    env: EnvConfig = EnvConfig()
+    policy: PolicyConfig = PolicyConfig()
+    ppo: PPOConfig = PPOConfig()
+    rollout: RolloutConfig = RolloutConfig()
+    learner: LearnerConfig = LearnerConfig()
+    eval: EvalConfig = EvalConfig()
+    transport: TransportConfig = TransportConfig()
+    workers: WorkersConfig = WorkersConfig()
+
+
+class Backend(Protocol):
+    """What the driver loop needs from a backend."""
+
+    restarts: int
+
+    def train_step(self) -> dict[str, Any]: ...
+    def broadcast(self) -> None: ...
+    def evaluate(self, episodes: int | None = None) -> float: ...
+    def state(self) -> bytes: ...
+    def load_state(self, data: bytes) -> None: ...
+    def close(self) -> None: ...
+
+
+def backend_kwargs(cfg: RLJobConfig, num_workers: int) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Constructor arguments of the learner and of each sampler (seeds offset by worker index)."""
+    learner_kwargs = dict(env=cfg.env, policy=cfg.policy, ppo=cfg.ppo, learner=cfg.learner,
+                          evaluation=cfg.eval, seed=cfg.run.seed)
+    sampler_kwargs = [
+        dict(env=cfg.env, policy=cfg.policy, rollout=cfg.rollout, actor_id=i, seed=cfg.run.seed + 1000 * (i + 1),
+             fail_at_step=cfg.workers.fail_at_step if i == cfg.workers.fail_worker else -1)
+        for i in range(num_workers)
+    ]
+    return learner_kwargs, sampler_kwargs
+
+
+def fragments_per_version(cfg: RLJobConfig, num_workers: int) -> int:
+    """Each worker's share of one train batch, in fragments (0 when throttling is off)."""
+    if not cfg.rollout.throttle:
+        return 0
+    steps = cfg.rollout.fragment_length * cfg.env.num_envs * num_workers
+    return max(1, math.ceil(cfg.learner.train_batch_size / steps))
+
+
+def make_backend(cfg: RLJobConfig, *, num_workers: int, serial: bool, address: str | None) -> Backend:
+    """The serial backend, or the Ray backend on a local or joined cluster."""
+    learner_kwargs, sampler_kwargs = backend_kwargs(cfg, num_workers)
+    if serial:
+        from distirl.actors.serial import SerialBackend
+
+        return SerialBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs,
+                             max_message_bytes=cfg.transport.max_message_bytes)
+    from distirl.actors.ray_backend import RayBackend
+
+    w = cfg.workers
+    return RayBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs, transport=cfg.transport,
+                      max_restarts=w.max_restarts, worker_cpus=w.worker_cpus, learner_cpus=w.learner_cpus,
+                      step_timeout_s=w.step_timeout_s, address=address,
+                      fragments_per_version=fragments_per_version(cfg, num_workers),
+                      lookahead=cfg.learner.max_policy_lag)
+
+
+def _progress(total: int, initial: int, enabled: bool) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, smoothing=0.1)
+
+
+def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | None = None,
+          progress: bool = True) -> dict[str, Any]:
+    """Run updates until the step budget, the wall limit or the target return; return summary keys."""
+    run = cfg.run
+    ckpt = folder.checkpoints / "last.pt"
+    if resume is not None:
+        if not ckpt.is_file():
+            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
+        backend.load_state(ckpt.read_bytes())
+    start = time.perf_counter()
+    env_steps0 = int(folder.rows[-1]["env_steps"]) if resume is not None and folder.rows else 0
+    bar = _progress(run.total_env_steps, env_steps0, progress)
+    metrics: dict[str, Any] = {}
+    best, last_eval, updates, env_steps = -math.inf, math.nan, 0, env_steps0
+    try:
+        while env_steps < run.total_env_steps:
+            metrics = backend.train_step()
+            backend.broadcast()
+            updates += 1
+            env_steps = int(metrics["env_steps"])
+            elapsed = time.perf_counter() - start
+            metrics["wall_s"] = elapsed
+            metrics["env_steps_per_s"] = (env_steps - env_steps0) / max(elapsed, 1e-9)
+            if updates % cfg.eval.every_updates == 0:
+                last_eval = backend.evaluate()
+                best = max(best, last_eval)
+                metrics["eval_return"] = last_eval
+            folder.log(env_steps, metrics)
+            if bar is not None:
+                bar.update(env_steps - bar.n)
+                bar.set_postfix(sps=f"{metrics['env_steps_per_s']:.0f}", eval=f"{last_eval:.1f}",
+                                v=metrics["policy_version"])
+            if updates % run.checkpoint_every == 0:
+                ckpt.write_bytes(backend.state())
+            if last_eval >= cfg.eval.target_return:
+                log.info("target return %.1f reached at %d steps", cfg.eval.target_return, env_steps)
+                break
+            if run.max_wall_s and elapsed > run.max_wall_s:
+                log.info("wall limit of %.0f s reached", run.max_wall_s)
+                break
+        wall = time.perf_counter() - start
+        final_eval = backend.evaluate()
+        ckpt.write_bytes(backend.state())
+    finally:
+        if bar is not None:
+            bar.close()
+    best = max(best, final_eval)
+    folder.log(env_steps, {"eval_return": final_eval, "policy_version": metrics.get("policy_version", 0)})
+    folder.plot("eval_return", x="step", title=f"{cfg.job} on {cfg.env.id}")
+    return {
+        "eval_return": final_eval,
+        "best_eval_return": best,
+        "env_steps": env_steps,
+        "train_wall_s": wall,
+        "env_steps_per_s": (env_steps - env_steps0) / max(wall, 1e-9),
+        "restarts": backend.restarts,
+        "dropped_messages": int(metrics.get("dropped_messages", 0)),
+        "dropped_stale": int(metrics.get("dropped_stale", 0)),
+        "policy_version": int(metrics.get("policy_version", 0)),
+        "updates": updates,
+        "env_id": cfg.env.id,
+    }
+
+
+def run_rl_job(cfg: RLJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
+    """Entry point of RL jobs: pick the backend from the context, train, close."""
+    num_workers = ctx.workers or cfg.workers.num_workers
+    backend = make_backend(cfg, num_workers=num_workers, serial=ctx.serial, address=ctx.address)
+    progress = os.environ.get("DISTIRL_NO_PROGRESS", "0") != "1"
+    try:
+        summary = train(backend, cfg, folder, resume=ctx.resume, progress=progress)
+    finally:
+        backend.close()
+    summary.update(num_workers=num_workers, serial=bool(ctx.serial))
+    return summary

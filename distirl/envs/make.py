@@ -1,0 +1,67 @@
+"""Environment construction from config, with env ids checked before any actor starts."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+
+import distirl.envs  # noqa: F401  (registers the distirl/ ids)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Which environment, and how many copies each rollout worker steps."""
+
+    id: str = "InvertedPendulum-v5"
+    """A gymnasium id (``distirl/...`` ids are this project's)."""
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments for ``gymnasium.make``."""
+    num_envs: int = 8
+    """Copies per rollout worker (a synchronous vector env)."""
+    max_episode_steps: int = 0
+    """Override of the id's time limit; 0 keeps the registered one."""
+
+    def __post_init__(self) -> None:
+        check_env_id(self.id)
+        if self.num_envs < 1:
+            raise ValueError(f"env.num_envs must be >= 1, got {self.num_envs}")
+
+
+def check_env_id(env_id: str) -> None:
+    """Raise a ValueError naming ``env_id`` and close matches when gymnasium does not know it."""
+    if env_id in gym.registry:
+        return
+    import difflib
+
+    close = difflib.get_close_matches(env_id, list(gym.registry), n=5, cutoff=0.5)
+    raise ValueError(f"unknown env id {env_id!r} (key 'env.id'); close matches: {close or 'none'}")
+
+
+def make_env(config: EnvConfig, **extra: Any) -> gym.Env:
+    """One environment instance of ``config``."""
+    kwargs = dict(config.kwargs, **extra)
+    if config.max_episode_steps:
+        kwargs["max_episode_steps"] = config.max_episode_steps
+    return gym.make(config.id, **kwargs)
+
+
+def make_vector_env(config: EnvConfig) -> gym.vector.SyncVectorEnv:
+    """``config.num_envs`` copies stepped in this process; finished copies reset on the next step."""
+    return gym.vector.SyncVectorEnv([lambda: make_env(config) for _ in range(config.num_envs)],
+                                    autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+
+
+def spaces_of(config: EnvConfig) -> tuple[gym.Space, gym.Space]:
+    """Observation and action space of one copy (builds and closes an instance)."""
+    env = make_env(config)
+    try:
+        return env.observation_space, env.action_space
+    finally:
+        env.close()
+
+
+def as_float32(x: Any) -> np.ndarray:
+    """Observations as float32 (MuJoCo returns float64)."""
+    return np.asarray(x, dtype=np.float32)

@@ -1,0 +1,164 @@
+"""Actor-critic networks: Gaussian heads for Box action spaces, categorical for Discrete, plus a
+running observation normaliser whose statistics travel with the weights."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+from torch.distributions import Categorical, Normal
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Network shape of the actor and the critic."""
+
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths, shared by actor and critic (separate networks)."""
+    activation: Literal["tanh", "relu"] = "tanh"
+    """Hidden activation."""
+    init_log_std: float = 0.0
+    """Initial log standard deviation of the Gaussian policy."""
+    learn_log_std: bool = True
+    """Learn the state-independent log-std (False keeps it fixed, as the GAIL seed did)."""
+    obs_clip: float = 10.0
+    """Normalised observations are clipped to +-obs_clip."""
+    normalize_obs: bool = True
+    """Keep running mean/variance of observations and normalise inputs with them."""
+
+    def __post_init__(self) -> None:
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ValueError(f"policy.hidden must be positive widths, got {self.hidden}")
+
+
+class RunningMeanStd:
+    """Running mean and variance by the parallel (Chan et al.) update, float64."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.mean = np.zeros(shape, np.float64)
+        self.var = np.ones(shape, np.float64)
+        self.count = 1e-4
+
+    def update(self, x: np.ndarray) -> None:
+        """Fold a batch ``x`` of shape (N, *shape) into the statistics."""
+        x = np.asarray(x, np.float64).reshape(-1, *self.mean.shape)
+        if len(x) == 0:
+            return
+        b_mean, b_var, b_count = x.mean(0), x.var(0), len(x)
+        delta = b_mean - self.mean
+        total = self.count + b_count
+        self.mean = self.mean + delta * b_count / total
+        m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / total
+        self.var = m2 / total
+        self.count = total
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Statistics as arrays (for weights messages and checkpoints)."""
+        return {"mean": self.mean.copy(), "var": self.var.copy(), "count": np.array(self.count)}
+
+    def load(self, state: dict[str, np.ndarray]) -> None:
+        """Restore statistics from :meth:`state`."""
+        self.mean = np.array(state["mean"], np.float64)
+        self.var = np.array(state["var"], np.float64)
+        self.count = float(state["count"])
+
+
+def mlp(sizes: list[int], activation: str, out_gain: float) -> nn.Sequential:
+    """Orthogonally initialised MLP; the last layer is scaled by ``out_gain``."""
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        lin = nn.Linear(a, b)
+        last = i == len(sizes) - 2
+        nn.init.orthogonal_(lin.weight, out_gain if last else np.sqrt(2))
+        nn.init.zeros_(lin.bias)
+        layers.append(lin)
+        if not last:
+            layers.append(act())
+    return nn.Sequential(*layers)
+
+
+class ActorCritic(nn.Module):
+    """pi(a|s) and V(s) on normalised observations."""
+
+    def __init__(self, obs_space: gym.Space, act_space: gym.Space, config: PolicyConfig = PolicyConfig()) -> None:
+        super().__init__()
+        if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+            raise ValueError(f"observation space must be a flat Box, got {obs_space}")
+        self.config = config
+        self.obs_dim = int(obs_space.shape[0])
+        self.discrete = isinstance(act_space, gym.spaces.Discrete)
+        if self.discrete:
+            self.act_dim = int(act_space.n)
+        elif isinstance(act_space, gym.spaces.Box) and len(act_space.shape) == 1:
+            self.act_dim = int(act_space.shape[0])
+        else:
+            raise ValueError(f"action space must be Discrete or a flat Box, got {act_space}")
+        hidden = list(config.hidden)
+        self.actor = mlp([self.obs_dim, *hidden, self.act_dim], config.activation, 0.01)
+        self.critic = mlp([self.obs_dim, *hidden, 1], config.activation, 1.0)
+        if not self.discrete:
+            self.log_std = nn.Parameter(torch.full((self.act_dim,), config.init_log_std),
+                                        requires_grad=config.learn_log_std)
+        self.obs_rms = RunningMeanStd((self.obs_dim,))
+
+    def normalize(self, obs: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """Observations standardised by the running statistics and clipped."""
+        x = torch.as_tensor(obs, dtype=torch.float32)
+        if not self.config.normalize_obs:
+            return x
+        mean = torch.as_tensor(self.obs_rms.mean, dtype=torch.float32)
+        std = torch.as_tensor(np.sqrt(self.obs_rms.var + 1e-8), dtype=torch.float32)
+        return torch.clamp((x - mean) / std, -self.config.obs_clip, self.config.obs_clip)
+
+    def distribution(self, x: torch.Tensor) -> torch.distributions.Distribution:
+        """pi(.|s) for normalised observations ``x``."""
+        out = self.actor(x)
+        if self.discrete:
+            return Categorical(logits=out)
+        return Normal(out, self.log_std.exp().expand_as(out))
+
+    def log_prob(self, dist: torch.distributions.Distribution, actions: torch.Tensor) -> torch.Tensor:
+        """log pi(a|s), summed over action dimensions for Gaussians."""
+        lp = dist.log_prob(actions)
+        return lp if self.discrete else lp.sum(-1)
+
+    def entropy(self, dist: torch.distributions.Distribution) -> torch.Tensor:
+        """Entropy of pi(.|s), summed over action dimensions for Gaussians."""
+        ent = dist.entropy()
+        return ent if self.discrete else ent.sum(-1)
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        """V(s) for normalised observations ``x``, shape (N,)."""
+        return self.critic(x).squeeze(-1)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Actions, log-probabilities and values for a batch of raw observations."""
+        x = self.normalize(obs)
+        dist = self.distribution(x)
+        if deterministic:
+            a = dist.probs.argmax(-1) if self.discrete else dist.mean
+        else:
+            a = dist.sample()
+        return a.numpy(), self.log_prob(dist, a).numpy(), self.value(x).numpy()
+
+    def get_weights(self) -> dict[str, np.ndarray]:
+        """Parameters and normaliser statistics as numpy arrays (one policy version)."""
+        w = {k: v.detach().cpu().numpy().copy() for k, v in self.state_dict().items()}
+        w.update({f"obs_rms.{k}": v for k, v in self.obs_rms.state().items()})
+        return w
+
+    def set_weights(self, weights: dict[str, np.ndarray]) -> None:
+        """Load :meth:`get_weights` output; names a missing or misshapen parameter on error."""
+        state = self.state_dict()
+        for k, v in state.items():
+            if k not in weights:
+                raise ValueError(f"weights lack parameter '{k}'")
+            if tuple(weights[k].shape) != tuple(v.shape):
+                raise ValueError(f"parameter '{k}' has shape {tuple(weights[k].shape)}, expected {tuple(v.shape)}")
+        self.load_state_dict({k: torch.tensor(np.asarray(weights[k])) for k in state})
+        self.obs_rms.load({k: weights[f"obs_rms.{k}"] for k in ("mean", "var", "count")})

@@ -1,0 +1,102 @@
+"""Rollout sampling: a vector env stepped by a CPU copy of the policy, cut into fragments."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from distirl.envs.make import EnvConfig, as_float32, make_vector_env, spaces_of
+from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.types import Fragment
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """How a rollout worker cuts its stream."""
+
+    fragment_length: int = 128
+    """Steps T per environment copy in one fragment (a fragment holds T * num_envs steps)."""
+    throttle: bool = True
+    """Workers sample at most their share of one batch per policy version, ``learner.max_policy_lag``
+    versions ahead (on-policy flow control); False lets them sample freely."""
+
+    def __post_init__(self) -> None:
+        if self.fragment_length < 1:
+            raise ValueError(f"rollout.fragment_length must be >= 1, got {self.fragment_length}")
+
+
+class FaultInjected(RuntimeError):
+    """Raised by a sampler told to fail at a given step (failure tests)."""
+
+
+class Sampler:
+    """Steps ``env.num_envs`` copies with the local policy and returns :class:`Fragment` s."""
+
+    def __init__(self, *, env: EnvConfig, policy: PolicyConfig, rollout: RolloutConfig, actor_id: int,
+                 seed: int, fail_at_step: int = -1) -> None:
+        torch.set_num_threads(1)
+        self.actor_id = actor_id
+        self.config = rollout
+        obs_space, act_space = spaces_of(env)
+        self.policy = ActorCritic(obs_space, act_space, policy)
+        self.policy_version = 0
+        self.envs = make_vector_env(env)
+        self.obs = as_float32(self.envs.reset(seed=seed)[0])
+        self.envs.action_space.seed(seed)
+        self._ep_return = np.zeros(env.num_envs, np.float64)
+        self._ep_length = np.zeros(env.num_envs, np.int64)
+        self._low, self._high = (None, None) if self.policy.discrete else (act_space.low, act_space.high)
+        self.seq = 0
+        self.steps = 0
+        self.fail_at_step = fail_at_step
+
+    def set_weights(self, version: int, weights: dict[str, np.ndarray]) -> None:
+        """Adopt the learner's weights (and normaliser statistics) of ``version``."""
+        self.policy.set_weights(weights)
+        self.policy_version = version
+
+    def sample(self) -> Fragment:
+        """Step every copy ``fragment_length`` times."""
+        t_len, m = self.config.fragment_length, self.obs.shape[0]
+        obs_buf = np.empty((t_len, *self.obs.shape), np.float32)
+        next_buf = np.empty_like(obs_buf)
+        act_shape = (t_len, m) if self.policy.discrete else (t_len, m, self.policy.act_dim)
+        act_buf = np.empty(act_shape, np.int64 if self.policy.discrete else np.float32)
+        rew, term, trunc = np.empty((t_len, m), np.float32), np.empty((t_len, m), bool), np.empty((t_len, m), bool)
+        logp, val = np.empty((t_len, m), np.float32), np.empty((t_len, m), np.float32)
+        ep_returns: list[float] = []
+        ep_lengths: list[int] = []
+        for t in range(t_len):
+            if 0 <= self.fail_at_step <= self.steps:
+                raise FaultInjected(f"worker {self.actor_id}: injected failure at step {self.steps}")
+            a, lp, v = self.policy.act(self.obs)
+            env_a = a if self._low is None else np.clip(a, self._low, self._high)
+            next_obs, r, te, tr, info = self.envs.step(env_a)
+            next_obs = as_float32(next_obs)
+            true_next = next_obs.copy()
+            if "_final_obs" in info:
+                for i in np.flatnonzero(info["_final_obs"]):
+                    true_next[i] = info["final_obs"][i]
+            obs_buf[t], next_buf[t], act_buf[t] = self.obs, true_next, a
+            rew[t], term[t], trunc[t], logp[t], val[t] = r, te, tr, lp, v
+            self._ep_return += r
+            self._ep_length += 1
+            for i in np.flatnonzero(np.logical_or(te, tr)):
+                ep_returns.append(float(self._ep_return[i]))
+                ep_lengths.append(int(self._ep_length[i]))
+                self._ep_return[i] = 0.0
+                self._ep_length[i] = 0
+            self.obs = next_obs
+            self.steps += m
+        frag = Fragment(obs=obs_buf, next_obs=next_buf, actions=act_buf, rewards=rew, terminated=term,
+                        truncated=trunc, log_probs=logp, values=val,
+                        episode_returns=np.asarray(ep_returns, np.float32),
+                        episode_lengths=np.asarray(ep_lengths, np.int64),
+                        policy_version=self.policy_version, actor_id=self.actor_id, seq=self.seq)
+        self.seq += 1
+        return frag
+
+    def close(self) -> None:
+        """Close the environments."""
+        self.envs.close()
