@@ -116,6 +116,8 @@ class Easy21Model:
     """``(S, A)`` probability that this step ends the game with a win (+1)."""
     start: np.ndarray
     """``(S,)`` start distribution: dealer and player first cards uniform in 1..10."""
+    block_size: int = N_PLAYER
+    """``P`` is block-diagonal in blocks of this many states (the dealer's card never changes)."""
 
     def __post_init__(self) -> None:
         S, A = N_STATES, N_ACTIONS

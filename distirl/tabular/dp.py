@@ -5,7 +5,7 @@ Reference: Sutton & Barto (2018), sections 4.3 (policy iteration) and 4.4 (value
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -54,13 +54,22 @@ def bellman_optimality_backup(P: np.ndarray, R: np.ndarray, v: np.ndarray, gamma
     return q_from_v(P, R, v, gamma).max(axis=1)
 
 
-def policy_iteration(model: Any, cfg: DPConfig = DPConfig(), initial_policy: np.ndarray | None = None) -> DPResult:
+#: called after each iteration with (iteration, values, greedy policy)
+IterationCallback = Callable[[int, np.ndarray, np.ndarray], None]
+
+
+def policy_iteration(
+    model: Any,
+    cfg: DPConfig = DPConfig(),
+    initial_policy: np.ndarray | None = None,
+    on_iteration: IterationCallback | None = None,
+) -> DPResult:
     """Exact evaluation then greedy improvement until the policy is stable (S&B section 4.3)."""
     S, A = model.R.shape
     policy = np.full(S, A - 1, dtype=int) if initial_policy is None else np.asarray(initial_policy, dtype=int)
     history: list[float] = []
     for it in range(1, cfg.max_iterations + 1):
-        v = policy_evaluation(model.P, model.R, as_policy_matrix(policy, A), cfg.gamma)
+        v = policy_evaluation(model.P, model.R, as_policy_matrix(policy, A), cfg.gamma, getattr(model, "block_size", None))
         q = q_from_v(model.P, model.R, v, cfg.gamma)
         best = q.max(axis=1)
         # keep the current action unless another is strictly better (no cycling between ties)
@@ -69,12 +78,14 @@ def policy_iteration(model: Any, cfg: DPConfig = DPConfig(), initial_policy: np.
         changed = int((new != policy).sum())
         history.append(float(changed))
         policy = new
+        if on_iteration is not None:
+            on_iteration(it, v, policy)
         if changed == 0:
             return DPResult(v=v, q=q, policy=policy, iterations=it, history=history)
     raise RuntimeError(f"policy iteration did not converge in {cfg.max_iterations} iterations")
 
 
-def value_iteration(model: Any, cfg: DPConfig = DPConfig()) -> DPResult:
+def value_iteration(model: Any, cfg: DPConfig = DPConfig(), on_iteration: IterationCallback | None = None) -> DPResult:
     """Repeated Bellman optimality backups until the change is below ``tol`` (S&B section 4.4)."""
     v = np.zeros(model.R.shape[0])
     history: list[float] = []
@@ -83,6 +94,8 @@ def value_iteration(model: Any, cfg: DPConfig = DPConfig()) -> DPResult:
         delta = float(np.abs(v_new - v).max())
         history.append(delta)
         v = v_new
+        if on_iteration is not None:
+            on_iteration(it, v, greedy(q_from_v(model.P, model.R, v, cfg.gamma)))
         if delta < cfg.tol:
             q = q_from_v(model.P, model.R, v, cfg.gamma)
             return DPResult(v=v, q=q, policy=greedy(q), iterations=it, history=history)

@@ -27,11 +27,27 @@ def as_policy_matrix(policy: np.ndarray, n_actions: int) -> np.ndarray:
     raise ValueError(f"policy: expected shape (S,) or (S, {n_actions}), got {policy.shape}")
 
 
-def policy_evaluation(P: np.ndarray, R: np.ndarray, pi: np.ndarray, gamma: float = 1.0) -> np.ndarray:
-    """``v_pi = (I - gamma P_pi)^-1 r_pi`` for an ``(S, A)`` policy ``pi`` (S&B eq. 4.4, exactly)."""
-    P_pi = np.einsum("sa,sat->st", pi, P)
+def policy_evaluation(
+    P: np.ndarray, R: np.ndarray, pi: np.ndarray, gamma: float = 1.0, block_size: int | None = None
+) -> np.ndarray:
+    """``v_pi = (I - gamma P_pi)^-1 r_pi`` for an ``(S, A)`` policy ``pi`` (S&B eq. 4.4, exactly).
+
+    With ``block_size`` b, ``P`` must be block-diagonal in blocks of b states (no mass leaves a
+    block) and the system is solved block by block, in one batched call.
+    """
     r_pi = np.einsum("sa,sa->s", pi, R)
-    return np.linalg.solve(np.eye(P.shape[0]) - gamma * P_pi, r_pi)
+    S = P.shape[0]
+    if block_size is None:
+        P_pi = np.einsum("sa,sat->st", pi, P)
+        return np.linalg.solve(np.eye(S) - gamma * P_pi, r_pi)
+    if S % block_size:
+        raise ValueError(f"block_size {block_size} does not divide the {S} states")
+    k, b = S // block_size, block_size
+    rows = np.arange(S).reshape(k, b)
+    Pb = P.reshape(k, b, P.shape[1], k, b)[np.arange(k), :, :, np.arange(k), :]  # (k, b, A, b)
+    P_pi = np.einsum("kia,kiaj->kij", pi[rows], Pb)
+    v = np.linalg.solve(np.eye(b) - gamma * P_pi, r_pi[rows][..., None])[..., 0]
+    return v.reshape(S)
 
 
 def q_from_v(P: np.ndarray, R: np.ndarray, v: np.ndarray, gamma: float = 1.0) -> np.ndarray:
@@ -63,6 +79,7 @@ class PolicyScore:
 def score_policy(model: Any, policy: np.ndarray) -> PolicyScore:
     """Expected return and win rate of ``policy`` on ``model``, both exact (gamma = 1)."""
     pi = as_policy_matrix(policy, model.R.shape[1])
-    v = policy_evaluation(model.P, model.R, pi, 1.0)
-    wins = policy_evaluation(model.P, model.W, pi, 1.0)
+    block = getattr(model, "block_size", None)
+    v = policy_evaluation(model.P, model.R, pi, 1.0, block)
+    wins = policy_evaluation(model.P, model.W, pi, 1.0, block)
     return PolicyScore(expected_return=float(model.start @ v), win_rate=float(model.start @ wins), values=v)

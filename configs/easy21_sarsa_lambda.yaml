@@ -1,0 +1,20 @@
+# SARSA(lambda) on Easy21 (dealer sticks at 17).
+job: easy21_sarsa_lambda
+run:
+  name: easy21_sarsa_lambda
+  seed: 0
+env:
+  id: distirl/Easy21-v0
+  dealer_stick: 17
+agent:
+  gamma: 1.0
+  lam: 0.5
+  trace: accumulating
+  alpha_schedule: visits
+  alpha_power: 0.8
+  epsilon_schedule: constant
+  epsilon: 0.1
+train:
+  episodes: 1000000
+  eval_every: 10000
+  target_gap: 0.005
