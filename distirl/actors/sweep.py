@@ -1,0 +1,375 @@
+"""``python launch.py sweep FILE``: a Ray Tune sweep over any training config.
+
+A sweep YAML names a base training config, the dotted keys to sweep (a list or ``{grid: [...]}``
+is a grid; ``{uniform|loguniform|quniform|randint|randn|choice: [...]}`` a distribution), the
+metric and mode, ``num_samples`` and optionally a Tune search algorithm by name. Each trial runs
+the job through the same code path as ``launch.py`` (``distirl.cli.run_training``) into
+``<out>/<name>/trials/<trial id>/``; the sweep writes ``trials.csv``, ``heatmap.png`` and
+``best.json`` beside them.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Sequence
+
+import yaml
+
+from distirl.config import ConfigError, build, load_yaml, to_dict
+
+DISTRIBUTIONS = {"uniform": 2, "loguniform": 2, "quniform": 3, "randint": 2, "randn": 2, "choice": None}
+BASIC_SEARCHERS = ("variant_generator", "random")
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """One sweep: what to run, what to vary, what to optimise."""
+
+    base: str
+    """Training config to sweep (a ``launch.py --config`` file), relative to the cwd or the repo root."""
+    params: dict[str, Any]
+    """Dotted config key -> a list / ``{grid: [...]}`` (grid) or ``{<distribution>: [args]}``."""
+    metric: str = "win_rate"
+    """Summary key to optimise."""
+    mode: Literal["max", "min"] = "max"
+    """Maximise or minimise ``metric``."""
+    num_samples: int = 1
+    """Tune ``num_samples``: repeats of the grid, or number of random draws."""
+    search: str = "variant_generator"
+    """Tune search algorithm by name (``tune.create_searcher``); grids need ``variant_generator``."""
+    name: str = ""
+    """Sweep folder name under ``out``; empty means the sweep file's stem."""
+    out: str = "runs"
+    """Parent folder of the sweep folder."""
+    fixed: dict[str, Any] = field(default_factory=dict)
+    """Dotted key -> value set in every trial (e.g. a smaller episode budget)."""
+    cpus_per_trial: float = 1.0
+    """CPUs Tune reserves per trial; trials run as many at once as the cluster's CPUs allow."""
+    heatmap: list[str] = field(default_factory=list)
+    """Two swept keys for the heatmap's axes (x, y); default: the first two swept keys."""
+
+    def __post_init__(self) -> None:
+        if not self.params:
+            raise ConfigError("params: name at least one config key to sweep")
+        if self.num_samples < 1:
+            raise ConfigError(f"num_samples must be >= 1, got {self.num_samples}")
+        if self.cpus_per_trial <= 0:
+            raise ConfigError(f"cpus_per_trial must be > 0, got {self.cpus_per_trial}")
+        for key, spec in self.params.items():
+            _check_spec(key, spec)
+        bad = [k for k in self.heatmap if k not in self.params]
+        if bad or len(self.heatmap) not in (0, 2):
+            raise ConfigError(f"heatmap: expected two keys of params {sorted(self.params)}, got {self.heatmap}")
+        is_grid = any(_is_grid(s) for s in self.params.values())
+        if is_grid and self.search.lower() not in BASIC_SEARCHERS:
+            raise ConfigError(f"search: {self.search!r} cannot run grid params; use search: variant_generator")
+
+
+def _is_grid(spec: Any) -> bool:
+    return isinstance(spec, list) or (isinstance(spec, dict) and "grid" in spec)
+
+
+def _check_spec(key: str, spec: Any) -> None:
+    where = f"params.{key}"
+    if isinstance(spec, list):
+        if not spec:
+            raise ConfigError(f"{where}: an empty grid")
+        return
+    if not isinstance(spec, dict) or len(spec) != 1:
+        raise ConfigError(f"{where}: expected a list (grid) or one of {{grid, {', '.join(DISTRIBUTIONS)}}}: [args]")
+    (kind, args), = spec.items()
+    if kind == "grid":
+        if not isinstance(args, list) or not args:
+            raise ConfigError(f"{where}.grid: expected a non-empty list")
+        return
+    if kind not in DISTRIBUTIONS:
+        raise ConfigError(f"{where}: unknown distribution {kind!r}; known: grid, {', '.join(DISTRIBUTIONS)}")
+    n = DISTRIBUTIONS[kind]
+    if not isinstance(args, list) or (n is not None and len(args) != n) or not args:
+        raise ConfigError(f"{where}.{kind}: expected a list of {n or 'one or more'} values, got {args!r}")
+
+
+def samples_of(spec: Any) -> list[Any]:
+    """Values used to check a spec against the base config before anything runs."""
+    if isinstance(spec, list):
+        return list(spec)
+    (kind, args), = spec.items()
+    if kind in ("grid", "choice"):
+        return list(args)
+    if kind == "randn":
+        return [float(args[0])]
+    if kind == "randint":
+        return [int(args[0]), int(args[1]) - 1]
+    return [args[0], args[1]]
+
+
+def tune_space(params: dict[str, Any]) -> dict[str, Any]:
+    """Tune ``param_space`` from the sweep's params."""
+    from ray import tune
+
+    space = {}
+    for key, spec in params.items():
+        if isinstance(spec, list):
+            space[key] = tune.grid_search(spec)
+            continue
+        (kind, args), = spec.items()
+        space[key] = tune.grid_search(args) if kind == "grid" else (
+            tune.choice(args) if kind == "choice" else getattr(tune, kind)(*args))
+    return space
+
+
+def override_text(key: str, value: Any) -> str:
+    """``key=value`` for ``--set``, with floats written so YAML reads them back as floats."""
+    if isinstance(value, float):
+        text = repr(value)
+        if "e" in text and "." not in text:
+            text = text.replace("e", ".0e")
+    else:
+        text = json.dumps(value)
+    return f"{key}={text}"
+
+
+def find_base(base: str, sweep_file: Path) -> Path:
+    """The base config: as given, else relative to the sweep file, else to the repo root."""
+    from distirl.cli import REPO_ROOT
+
+    for cand in (Path(base), sweep_file.parent / base, REPO_ROOT / base):
+        if cand.is_file():
+            return cand.resolve()
+    raise ConfigError(f"base: training config {base!r} not found (key 'base' in {sweep_file})")
+
+
+def check_trials(cfg: SweepConfig, base: Path, fixed: list[str]) -> None:
+    """Resolve the base config with every grid value (and distribution bounds): errors before Ray starts."""
+    from distirl.cli import resolve_config
+
+    for key, spec in cfg.params.items():
+        for value in samples_of(spec):
+            try:
+                resolve_config(base, fixed + [override_text(key, value)])
+            except ConfigError as exc:
+                raise ConfigError(f"sweep key params.{key} = {value!r}: {exc}") from None
+
+
+def run_trial(config: dict[str, Any], *, base: str, fixed: list[str], trials_dir: str, metric: str) -> None:
+    """One Tune trial: ``launch.py --config base --set ...`` into its own run folder; report the summary."""
+    from ray import tune
+
+    from distirl.cli import run_training, train_parser
+
+    trial_id = tune.get_context().get_trial_id()
+    sets = fixed + [override_text(k, v) for k, v in config.items()] + [f"run.name={trial_id}"]
+    argv = ["--config", base, "--out", trials_dir, "--no-progress"]
+    for text in sets:
+        argv += ["--set", text]
+    path = run_training(train_parser().parse_args(argv))
+    summary = json.loads((path / "summary.json").read_text())
+    if metric not in summary:
+        raise KeyError(f"metric {metric!r} is not a summary key of {base}; keys: {sorted(summary)}")
+    metrics = {k: v for k, v in summary.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    metrics["run_dir"] = str(path)
+    tune.report(metrics)
+
+
+def sweep_parser() -> argparse.ArgumentParser:
+    """Arguments of ``launch.py sweep``."""
+    p = argparse.ArgumentParser(prog="launch.py sweep", description="Ray Tune sweep over a training config.")
+    p.add_argument("file", help="sweep YAML (see configs/sweeps/)")
+    p.add_argument("--address", help="join a running Ray cluster ('auto' for the local one)")
+    p.add_argument("--out", help="parent folder of the sweep folder (overrides the file's 'out')")
+    p.add_argument("--name", help="sweep folder name (overrides the file's 'name')")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a training config key in every trial (repeatable)")
+    return p
+
+
+def _progress_callback(metric: str) -> Any:
+    """A Tune callback printing one line per finished trial."""
+    from ray import tune
+
+    class Progress(tune.Callback):
+        def __init__(self) -> None:
+            self.done = 0
+
+        def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            self.done += 1
+            value = (trial.last_result or {}).get(metric)
+            print(f"[sweep] {self.done}/{len(trials)} {trial.trial_id} {trial.evaluated_params} {metric}={value}",
+                  flush=True)
+
+        def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            self.done += 1
+            print(f"[sweep] {self.done}/{len(trials)} {trial.trial_id} {trial.evaluated_params} FAILED", flush=True)
+
+    return Progress()
+
+
+def _ensure_ray(address: str | None) -> bool:
+    """Reuse an initialised Ray, else join ``address``, else start a local one; True if started here."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    if address:
+        ray.init(address=address)
+    else:
+        ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
+    return True
+
+
+def main(argv: Sequence[str]) -> Path:
+    """Run the sweep described by ``argv``; return its folder."""
+    args = sweep_parser().parse_args(list(argv))
+    sweep_file = Path(args.file)
+    cfg = build(SweepConfig, load_yaml(sweep_file), source=str(sweep_file))
+    base = find_base(cfg.base, sweep_file)
+    fixed = [override_text(k, v) for k, v in cfg.fixed.items()] + list(args.overrides)
+    check_trials(cfg, base, fixed)
+    name = args.name or cfg.name or sweep_file.stem
+    root = Path(args.out or cfg.out).resolve() / name
+    if (root / "trials.csv").exists():
+        root = root.parent / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "sweep.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    from ray import tune
+
+    try:
+        searcher = tune.create_searcher(cfg.search, metric=cfg.metric, mode=cfg.mode)
+    except Exception as exc:  # an unknown name or a searcher whose package is absent
+        raise ConfigError(f"search: cannot create Tune search algorithm {cfg.search!r}: {exc}") from None
+    started = _ensure_ray(args.address)
+    try:
+        trainable = tune.with_resources(
+            tune.with_parameters(run_trial, base=str(base), fixed=fixed, trials_dir=str(root / "trials"),
+                                 metric=cfg.metric),
+            {"cpu": cfg.cpus_per_trial},
+        )
+        tuner = tune.Tuner(
+            trainable,
+            param_space=tune_space(cfg.params),
+            tune_config=tune.TuneConfig(metric=cfg.metric, mode=cfg.mode, num_samples=cfg.num_samples,
+                                        search_alg=searcher, reuse_actors=True),
+            run_config=tune.RunConfig(name="tune", storage_path=str(root), verbose=0,
+                                      callbacks=[_progress_callback(cfg.metric)]),
+        )
+        grid = tuner.fit()
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
+    rows = trial_rows(cfg, grid)
+    write_report(root, cfg, rows)
+    return root
+
+
+def trial_rows(cfg: SweepConfig, grid: Any) -> list[dict[str, Any]]:
+    """One row per trial: its swept values, reported scalars, run folder and error (if any)."""
+    rows = []
+    for result in grid:
+        metrics = dict(result.metrics or {})
+        row: dict[str, Any] = {"trial_id": metrics.get("trial_id", "")}
+        row.update({k: result.config.get(k) for k in cfg.params})
+        row["error"] = "" if result.error is None else str(result.error).strip().splitlines()[-1][:300]
+        skip = {"trial_id", "run_dir", "config", "date", "hostname", "node_ip", "pid", "timestamp",
+                "time_this_iter_s", "time_total_s", "time_since_restore", "iterations_since_restore",
+                "training_iteration", "checkpoint_dir_name", "done"}
+        row.update({k: v for k, v in metrics.items() if k not in skip and not isinstance(v, dict)})
+        row["run_dir"] = metrics.get("run_dir", "")
+        rows.append(row)
+    rows.sort(key=lambda r: str(r["trial_id"]))
+    return rows
+
+
+def _ok(row: dict[str, Any], metric: str) -> bool:
+    v = row.get(metric)
+    return not row["error"] and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def write_report(root: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Write ``trials.csv``, ``heatmap.png`` and ``best.json``; return the best trial's record."""
+    columns: list[str] = []
+    for row in rows:
+        columns += [k for k in row if k not in columns]
+    with (root / "trials.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    good = [r for r in rows if _ok(r, cfg.metric)]
+    if not good:
+        first = next((r["error"] for r in rows if r["error"]), "no trial reported the metric")
+        raise RuntimeError(f"sweep {root}: every trial failed ({len(rows)} trials); first error: {first}")
+    pick = max if cfg.mode == "max" else min
+    best_row = pick(good, key=lambda r: r[cfg.metric])
+    best = {
+        "metric": cfg.metric,
+        "mode": cfg.mode,
+        "value": best_row[cfg.metric],
+        "params": {k: best_row[k] for k in cfg.params},
+        "overrides": [override_text(k, best_row[k]) for k in cfg.params],
+        "trial_id": best_row["trial_id"],
+        "run_dir": best_row["run_dir"],
+        "summary": {k: v for k, v in best_row.items() if k not in cfg.params and k not in ("trial_id", "run_dir")},
+        "num_trials": len(rows),
+        "num_failed": len(rows) - len(good),
+        "base": cfg.base,
+    }
+    (root / "best.json").write_text(json.dumps(best, indent=2, sort_keys=True, default=str))
+    plot_heatmap(root / "heatmap.png", cfg, good)
+    return best
+
+
+def plot_heatmap(path: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> Path:
+    """Metric over two swept keys: a cell grid (mean over repeats) for grids, a scatter otherwise."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    keys = list(cfg.heatmap) or list(cfg.params)[:2]
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    if len(keys) == 1:
+        xs = [r[keys[0]] for r in rows]
+        ax.scatter(xs, [r[cfg.metric] for r in rows])
+        ax.set_xlabel(keys[0])
+        ax.set_ylabel(cfg.metric)
+    elif all(_is_grid(cfg.params[k]) for k in keys):
+        xv = sorted({r[keys[0]] for r in rows})
+        yv = sorted({r[keys[1]] for r in rows})
+        cells: dict[tuple[Any, Any], list[float]] = {}
+        for r in rows:
+            cells.setdefault((r[keys[0]], r[keys[1]]), []).append(float(r[cfg.metric]))
+        grid = np.full((len(yv), len(xv)), np.nan)
+        for (x, y), vals in cells.items():
+            grid[yv.index(y), xv.index(x)] = float(np.mean(vals))
+        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+        fig.colorbar(im, ax=ax, label=cfg.metric)
+        ax.set_xticks(range(len(xv)), [f"{v:g}" if isinstance(v, float) else str(v) for v in xv], rotation=45)
+        ax.set_yticks(range(len(yv)), [f"{v:g}" if isinstance(v, float) else str(v) for v in yv])
+        if grid.size <= 400:
+            for i in range(len(yv)):
+                for j in range(len(xv)):
+                    if np.isfinite(grid[i, j]):
+                        ax.text(j, i, f"{grid[i, j]:.3f}", ha="center", va="center", fontsize=6, color="w")
+        ax.set_xlabel(keys[0])
+        ax.set_ylabel(keys[1])
+    else:
+        sc = ax.scatter([r[keys[0]] for r in rows], [r[keys[1]] for r in rows],
+                        c=[r[cfg.metric] for r in rows], cmap="viridis")
+        fig.colorbar(sc, ax=ax, label=cfg.metric)
+        ax.set_xlabel(keys[0])
+        ax.set_ylabel(keys[1])
+    vals = [r[cfg.metric] for r in rows]
+    peak = max(vals) if cfg.mode == "max" else min(vals)
+    ax.set_title(f"{cfg.metric} ({cfg.mode} {peak:.4f}) over {len(rows)} trials")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
