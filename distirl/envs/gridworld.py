@@ -54,6 +54,17 @@ def coord_features(n: int) -> np.ndarray:
     return phi
 
 
+def block_features(n: int, block: int) -> np.ndarray:
+    """One indicator per ``block x block`` macrocell (Abbeel & Ng 2004, sec. 5.1), (S, ceil(N/b)^2)."""
+    if block < 1:
+        raise MDPError(f"block must be >= 1, got {block}")
+    nb = -(-n // block)
+    rows, cols = np.divmod(np.arange(n * n), n)
+    phi = np.zeros((n * n, nb * nb))
+    phi[np.arange(n * n), (rows // block) * nb + cols // block] = 1.0
+    return phi
+
+
 @dataclass(frozen=True)
 class GridworldSpec:
     """An N x N gridworld with slip and rewards at chosen cells."""
@@ -69,9 +80,18 @@ class GridworldSpec:
     horizon: int = 32
     """Trajectory length T."""
     features: str = "onehot"
-    """'onehot' (S features) or 'coords' (row and column indicators)."""
+    """'onehot' (S features), 'coords' (row and column indicators) or 'blocks' (macrocells)."""
+    block: int = 4
+    """Macrocell side for 'blocks' features and the 'random_blocks' reward."""
+    reward: str = "cells"
+    """'cells': rewards at ``reward_cells``; 'random_blocks': sparse random weights on macrocells
+    (Abbeel & Ng 2004: each macrocell non-zero with probability ``density``, weights uniform, ||w*||_1 = 1)."""
     start: str = "uniform"
     """'uniform' over all cells or 'corner' (cell 0)."""
+    seed: int = 0
+    """Seed of the 'random_blocks' reward."""
+    density: float = 0.1
+    """Probability that a macrocell has a non-zero weight under 'random_blocks'."""
 
 
 def gridworld(spec: GridworldSpec) -> TabularMDP:
@@ -79,17 +99,29 @@ def gridworld(spec: GridworldSpec) -> TabularMDP:
     n = spec.size
     S = n * n
     r = np.zeros(S)
-    for i, (row, col, val) in enumerate(spec.reward_cells):
-        rr, cc = (row % n, col % n) if -n <= row < n and -n <= col < n else (None, None)
-        if rr is None:
-            raise MDPError(f"reward_cells[{i}] = ({row}, {col}) lies outside the {n} x {n} grid")
-        r[rr * n + cc] = float(val)
+    if spec.reward == "cells":
+        for i, (row, col, val) in enumerate(spec.reward_cells):
+            rr, cc = (row % n, col % n) if -n <= row < n and -n <= col < n else (None, None)
+            if rr is None:
+                raise MDPError(f"reward_cells[{i}] = ({row}, {col}) lies outside the {n} x {n} grid")
+            r[rr * n + cc] = float(val)
+    elif spec.reward == "random_blocks":
+        blocks = block_features(n, spec.block)
+        rng = np.random.default_rng(spec.seed)
+        w = rng.random(blocks.shape[1]) * (rng.random(blocks.shape[1]) < spec.density)
+        if not w.any():
+            w[rng.integers(blocks.shape[1])] = 1.0
+        r = blocks @ (w / w.sum())
+    else:
+        raise MDPError(f"reward must be 'cells' or 'random_blocks', got {spec.reward!r}")
     if spec.features == "onehot":
         phi = onehot_features(S)
     elif spec.features == "coords":
         phi = coord_features(n)
+    elif spec.features == "blocks":
+        phi = block_features(n, spec.block)
     else:
-        raise MDPError(f"features must be 'onehot' or 'coords', got {spec.features!r}")
+        raise MDPError(f"features must be 'onehot', 'coords' or 'blocks', got {spec.features!r}")
     if spec.start == "uniform":
         p0 = np.full(S, 1.0 / S)
     elif spec.start == "corner":

@@ -65,21 +65,34 @@ def policy_value(mdp: TabularMDP, pi: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.linalg.solve(A, r_pi)
 
 
-def state_occupancy(mdp: TabularMDP, pi: np.ndarray) -> np.ndarray:
-    """Discounted state visitation ``d = sum_t gamma^t p(s_t = s)`` from p0, shape (S,)."""
-    A = np.eye(mdp.n_states) - mdp.discount * policy_transition(mdp, pi).T
-    return np.linalg.solve(A, mdp.p0)
+def state_occupancy(mdp: TabularMDP, pi: np.ndarray, horizon: int | None = None,
+                    p0: np.ndarray | None = None) -> np.ndarray:
+    """Discounted state visitation ``d = sum_{t<T} gamma^t p(s_t = s)`` from p0, shape (S,).
+
+    ``horizon=None`` sums to infinity (a linear solve); otherwise the first T steps exactly.
+    """
+    start = mdp.p0 if p0 is None else np.asarray(p0, dtype=np.float64)
+    P_pi = policy_transition(mdp, pi)
+    if horizon is None:
+        return np.linalg.solve(np.eye(mdp.n_states) - mdp.discount * P_pi.T, start)
+    d, total = start.copy(), np.zeros(mdp.n_states)
+    for t in range(horizon):
+        total += mdp.discount ** t * d
+        d = d @ P_pi
+    return total
 
 
-def state_action_occupancy(mdp: TabularMDP, pi: np.ndarray) -> np.ndarray:
+def state_action_occupancy(mdp: TabularMDP, pi: np.ndarray, horizon: int | None = None,
+                           p0: np.ndarray | None = None) -> np.ndarray:
     """Discounted state-action visitation ``mu(s, a) = d(s) pi(a|s)`` (Ratliff et al. 2006)."""
-    return state_occupancy(mdp, pi)[:, None] * pi
+    return state_occupancy(mdp, pi, horizon, p0)[:, None] * pi
 
 
-def feature_expectations(mdp: TabularMDP, pi: np.ndarray, features: np.ndarray | None = None) -> np.ndarray:
+def feature_expectations(mdp: TabularMDP, pi: np.ndarray, features: np.ndarray | None = None,
+                         horizon: int | None = None) -> np.ndarray:
     """``mu(pi) = E[sum_t gamma^t phi(s_t) | pi]`` exactly (Abbeel & Ng 2004, eq. 3)."""
     phi = mdp.features if features is None else features
-    return state_occupancy(mdp, pi) @ phi
+    return state_occupancy(mdp, pi, horizon) @ phi
 
 
 def expected_value(mdp: TabularMDP, pi: np.ndarray, r: np.ndarray) -> float:
