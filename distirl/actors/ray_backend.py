@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import logging
+import math
 import os
+import time
 from typing import Any
 
 import ray
-from ray.exceptions import RayActorError
+from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError, RayTaskError
 
 from distirl.actors.learner_worker import LearnerWorker
 from distirl.actors.rollout_worker import RolloutWorker
@@ -46,6 +48,7 @@ class RayBackend:
                 lookahead=lookahead, **kw)
             for kw in sampler_kwargs
         ]
+        self.fragments_per_version = fragments_per_version
         self.max_restarts = max_restarts
         self.restarts = 0
         self.worker_restarts = [0] * len(self.workers)
@@ -74,17 +77,70 @@ class RayBackend:
                 ray.get(ref)
                 log.info("worker %d finished its loop", i)
                 del self.runs[i]
-            except RayActorError as exc:
-                self.restarts += 1
-                self.worker_restarts[i] += 1
-                if 0 <= self.max_restarts < self.worker_restarts[i]:
-                    log.error("worker %d is dead for good: %s", i, exc)
-                    self.dead.add(i)
-                    del self.runs[i]
-                    continue
-                log.warning("worker %d died (%s); it rejoins after Ray restarts it", i, type(exc).__name__)
-                self.workers[i].set_weights.remote(self._weights)
-                self.runs[i] = self.workers[i].run.remote()
+                continue
+            except RayTaskError as exc:  # the loop raised (an env error): restart the process
+                log.warning("worker %d raised %s; restarting it", i, exc.cause.__class__.__name__)
+                old_pid = self._ping(i)
+                ray.kill(self.workers[i], no_restart=False)
+                self._rejoin(i, old_pid)
+            except RayActorError as exc:  # died or unavailable: Ray restarts the process
+                log.warning("worker %d died (%s)", i, type(exc).__name__)
+                self._rejoin(i, None)
+
+    def _ping(self, i: int, timeout_s: float = 10.0) -> int | None:
+        try:
+            return ray.get(self.workers[i].ping.remote(), timeout=timeout_s)
+        except (RayActorError, GetTimeoutError):
+            return None
+
+    def _rejoin(self, i: int, old_pid: int | None) -> None:
+        """Count a restart of worker ``i`` and relaunch its loop in the new incarnation."""
+        self.restarts += 1
+        self.worker_restarts[i] += 1
+        if 0 <= self.max_restarts < self.worker_restarts[i]:
+            self._bury(i)
+        else:
+            self._relaunch(i, old_pid)
+
+    def _relaunch(self, i: int, old_pid: int | None) -> None:
+        """Once worker ``i`` answers from a process other than ``old_pid``, resend weights and loop."""
+        if not self._wait_alive(i, old_pid):
+            self._bury(i)
+            return
+        self.workers[i].set_weights.remote(self._weights)
+        self.runs[i] = self.workers[i].run.remote()
+
+    def _bury(self, i: int) -> None:
+        log.error("worker %d is gone for good; continuing without it", i)
+        self.dead.add(i)
+        del self.runs[i]
+        self._reshare()
+
+    def _wait_alive(self, i: int, old_pid: int | None, timeout_s: float = 60.0) -> bool:
+        """Wait until worker ``i`` answers from a process other than ``old_pid``; False if it never does."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                pid = ray.get(self.workers[i].ping.remote(), timeout=max(1.0, deadline - time.monotonic()))
+                if pid != old_pid:
+                    return True
+            except (ActorUnavailableError, GetTimeoutError):
+                pass
+            except RayActorError:
+                return False
+            time.sleep(0.2)
+        return False
+
+    def _reshare(self) -> None:
+        """Spread the dead workers' share of each batch over the live ones."""
+        if self.fragments_per_version <= 0:
+            return
+        live = [i for i in range(len(self.workers)) if i not in self.dead]
+        if not live:
+            raise RuntimeError("every rollout worker is dead")
+        share = math.ceil(self.fragments_per_version * len(self.workers) / len(live))
+        for i in live:
+            self.workers[i].set_share.remote(share)
 
     def train_step(self) -> dict[str, Any]:
         """One learner update, checking worker health while waiting."""
@@ -94,7 +150,7 @@ class RayBackend:
             if metrics is not None:
                 metrics["restarts"] = self.restarts
                 return metrics
-            log.warning("no batch within %.0f s; checking workers", self.step_timeout_s)
+            log.debug("no batch within %.1f s; checking workers", self.step_timeout_s)
 
     def evaluate(self, episodes: int | None = None) -> float:
         """Evaluation return of the current policy (on the learner)."""

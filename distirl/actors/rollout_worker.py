@@ -1,6 +1,7 @@
 """Ray actor around :class:`~distirl.rl.rollout.Sampler`: samples forever, PUSHes fragments."""
 from __future__ import annotations
 
+import os
 import threading
 import warnings
 import time
@@ -87,6 +88,11 @@ class RolloutWorker:
         versions = self.sampler.policy_version - self._first_version + 1 + self.lookahead
         return sent < self.fragments_per_version * versions
 
+    def set_share(self, fragments_per_version: int) -> None:
+        """Change this worker's share of each batch (when other workers are gone)."""
+        self.fragments_per_version = fragments_per_version
+        self._new_weights.set()
+
     def stats(self) -> dict[str, Any]:
         """Steps sampled, seconds sampling and sending, whether this incarnation is a restart."""
         return {"steps": self.sampler.steps, "sample_s": self.sample_s, "send_s": self.send_s,
@@ -96,6 +102,6 @@ class RolloutWorker:
         """Ask the loop to finish after the current fragment."""
         self._stop.set()
 
-    def ping(self) -> bool:
-        """Liveness check."""
-        return True
+    def ping(self) -> int:
+        """Liveness check: the process id of this incarnation."""
+        return os.getpid()

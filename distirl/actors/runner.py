@@ -32,8 +32,8 @@ class WorkersConfig:
     """CPUs reserved per worker; 0 means min(1, cluster CPUs / workers)."""
     learner_cpus: float = 0.0
     """CPUs reserved for the learner (0 lets it share the machine)."""
-    step_timeout_s: float = 60.0
-    """A learner update waits this long for data before the driver checks worker health."""
+    step_timeout_s: float = 2.0
+    """A learner update waits this long for data before the driver checks worker health again."""
     fail_worker: int = -1
     """Fault injection: index of a worker whose sampler raises at ``fail_at_step`` (tests)."""
     fail_at_step: int = -1
@@ -129,7 +129,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
             raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
         backend.load_state(ckpt.read_bytes())
     start = time.perf_counter()
-    env_steps0 = int(folder.rows[-1]["env_steps"]) if resume is not None and folder.rows else 0
+    env_steps0 = int(folder.rows[-1]["env_steps"] or 0) if resume is not None and folder.rows else 0
     bar = _progress(run.total_env_steps, env_steps0, progress)
     metrics: dict[str, Any] = {}
     best, last_eval, updates, env_steps = -math.inf, math.nan, 0, env_steps0
@@ -166,7 +166,8 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
         if bar is not None:
             bar.close()
     best = max(best, final_eval)
-    folder.log(env_steps, {"eval_return": final_eval, "policy_version": metrics.get("policy_version", 0)})
+    folder.log(env_steps, {"env_steps": env_steps, "eval_return": final_eval,
+                           "policy_version": metrics.get("policy_version", 0)})
     folder.plot("eval_return", x="step", title=f"{cfg.job} on {cfg.env.id}")
     return {
         "eval_return": final_eval,

@@ -54,7 +54,9 @@ def encode(message: Message) -> list[Any]:
         raise WireError("bad_kind", f"kind {message.kind!r} not in {KINDS}")
     specs, frames = [], []
     for name, arr in message.arrays.items():
-        arr = np.ascontiguousarray(arr)
+        arr = np.asarray(arr)
+        if not arr.flags.c_contiguous:
+            arr = arr.copy(order="C")
         if arr.dtype.name not in ALLOWED_DTYPES:
             raise WireError("bad_dtype", f"array {name!r} has dtype {arr.dtype.name}, allowed {ALLOWED_DTYPES}")
         specs.append([name, arr.dtype.name, list(arr.shape)])

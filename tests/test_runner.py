@@ -1,0 +1,80 @@
+"""The runner end to end: run-folder contract, resume, fault injection (serial and Ray), restarts."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from distirl.actors.runner import make_backend
+from distirl.cli import main, resolve_config
+
+TINY = ["--set", "run.total_env_steps=4096", "--set", "eval.episodes=2", "--set", "eval.every_updates=2",
+        "--set", "learner.train_batch_size=1024", "--set", "eval.target_return=1e9"]
+SUMMARY_KEYS = {"eval_return", "env_steps", "wall_s", "env_steps_per_s", "restarts", "dropped_messages", "versions"}
+
+
+def test_run_folder_contract_and_resume(tmp_path):
+    out = subprocess.run([sys.executable, "launch.py", "--config", "configs/cartpole_ppo.yaml", "--serial",
+                          "--no-progress", "--out", str(tmp_path), *TINY], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    folder = Path(out.stdout.strip().splitlines()[-1])  # the last line printed is the run folder
+    assert folder.parent == tmp_path
+    for name in ("config.yaml", "metrics.csv", "summary.json", "learning_curve.png", "checkpoints/last.pt"):
+        assert (folder / name).is_file(), name
+    assert list((folder / "tb").glob("events.out.tfevents.*"))
+    summary = json.loads((folder / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary)
+    assert set(summary["versions"]) >= {"ray", "torch", "gymnasium", "mujoco"}
+    assert summary["env_steps"] >= 4096
+    first_version = summary["policy_version"]
+
+    assert main(["--resume", str(folder), "--serial", "--no-progress", "--set", "run.total_env_steps=8192"]) == 0
+    resumed = json.loads((folder / "summary.json").read_text())
+    assert resumed["env_steps"] >= 8192
+    assert resumed["policy_version"] > first_version  # versions continue from the checkpoint
+
+
+def test_serial_worker_fault_is_restarted(tmp_path):
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["workers.fail_worker=1", "workers.fail_at_step=600",
+                                                          "learner.train_batch_size=1024"])
+    backend = make_backend(cfg, num_workers=2, serial=True, address=None)
+    try:
+        versions = [backend.train_step()["policy_version"] for _ in range(3)]
+        backend.broadcast()
+    finally:
+        backend.close()
+    assert versions == [1, 2, 3]
+    assert backend.restarts == 1
+
+
+@pytest.mark.ray
+def test_ray_worker_killed_mid_run_rejoins(ray_session):
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024",
+                                                          "workers.step_timeout_s=2"])
+    backend = make_backend(cfg, num_workers=2, serial=False, address=None)
+    try:
+        for _ in range(2):
+            backend.train_step()
+            backend.broadcast()
+        ray_session.kill(backend.workers[0], no_restart=False)
+        metrics = [backend.train_step() for _ in range(6) if backend.broadcast() is None]
+        assert backend.restarts >= 1
+        assert metrics[-1]["policy_version"] == 8
+        stats = ray_session.get(backend.workers[0].stats.remote(), timeout=30)
+        assert stats["restarted"] and stats["steps"] > 0  # the new incarnation sends again
+        assert metrics[-1]["dropped_messages"] == 0
+    finally:
+        backend.close()
+
+
+@pytest.mark.ray
+def test_ray_injected_env_fault_restarts_worker(ray_session, tmp_path):
+    rc = main(["--config", "configs/cartpole_ppo.yaml", "--workers", "2", "--no-progress", "--out", str(tmp_path),
+               "--set", "workers.fail_worker=1", "--set", "workers.fail_at_step=1500", *TINY])
+    assert rc == 0
+    summary = json.loads((tmp_path / "cartpole-ppo" / "summary.json").read_text())
+    assert summary["restarts"] == 1
+    assert summary["env_steps"] >= 4096 and not summary["serial"]

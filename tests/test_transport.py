@@ -1,0 +1,182 @@
+"""Wire codec and ZeroMQ channel: exact round trips, fuzzed rejection, bounded queues."""
+from __future__ import annotations
+
+import time
+
+import msgpack
+import numpy as np
+import pytest
+import zmq
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from distirl.transport.channel import (FrameDecoder, TrajectoryReceiver, TrajectorySender, TransportConfig,
+                                       fragment_message)
+from distirl.transport.wire import ALLOWED_DTYPES, Message, WireError, decode, encode
+from distirl.types import Fragment
+
+SHAPES = [(), (0,), (3,), (2, 0, 4), (5, 7), (2, 3, 4, 1)]
+
+
+def make_fragment(t: int = 4, m: int = 3, obs_dim: int = 5, k: int = 2, discrete: bool = False,
+                  version: int = 0, actor_id: int = 1, seq: int = 0) -> Fragment:
+    rng = np.random.default_rng(seq)
+    acts = rng.integers(0, 2, (t, m)).astype(np.int64) if discrete else rng.normal(size=(t, m, 2)).astype(np.float32)
+    return Fragment(
+        obs=rng.normal(size=(t, m, obs_dim)).astype(np.float32),
+        next_obs=rng.normal(size=(t, m, obs_dim)).astype(np.float32),
+        actions=acts, rewards=rng.normal(size=(t, m)).astype(np.float32),
+        terminated=rng.random((t, m)) < 0.1, truncated=rng.random((t, m)) < 0.1,
+        log_probs=rng.normal(size=(t, m)).astype(np.float32), values=rng.normal(size=(t, m)).astype(np.float32),
+        episode_returns=rng.normal(size=k).astype(np.float32), episode_lengths=np.arange(k, dtype=np.int64),
+        policy_version=version, actor_id=actor_id, seq=seq)
+
+
+def as_bytes(frames: list) -> list[bytes]:
+    return [bytes(f) for f in frames]
+
+
+@pytest.mark.parametrize("dtype", ALLOWED_DTYPES)
+@pytest.mark.parametrize("shape", SHAPES)
+def test_round_trip_every_dtype_and_shape(dtype, shape):
+    rng = np.random.default_rng(0)
+    arr = np.asarray(rng.normal(size=shape) * 10).astype(dtype)
+    msg = Message(kind="fragment", actor_id=3, seq=9, policy_version=2, arrays={"a": arr, "b": arr.T.copy()},
+                  meta={"x": 1.5, "name": "w"})
+    out = decode(as_bytes(encode(msg)))
+    assert (out.kind, out.actor_id, out.seq, out.policy_version, out.meta) == ("fragment", 3, 9, 2, msg.meta)
+    for name in ("a", "b"):
+        assert out.arrays[name].dtype == np.dtype(dtype)
+        assert out.arrays[name].shape == msg.arrays[name].shape
+        np.testing.assert_array_equal(out.arrays[name], msg.arrays[name])
+
+
+def test_non_contiguous_arrays_are_sent_in_logical_order():
+    arr = np.arange(12, dtype=np.float32).reshape(3, 4)[:, ::2]
+    out = decode(as_bytes(encode(Message("fragment", 0, 0, 0, {"a": arr}))))
+    np.testing.assert_array_equal(out.arrays["a"], arr)
+
+
+def test_encode_refuses_object_arrays():
+    with pytest.raises(WireError, match="dtype"):
+        encode(Message("fragment", 0, 0, 0, {"a": np.array([object()])}))
+
+
+def _header(**changes) -> bytes:
+    h = {"v": 1, "kind": "fragment", "actor_id": 0, "seq": 0, "policy_version": 0,
+         "arrays": [["a", "float32", [2]]], "meta": {}}
+    h.update(changes)
+    return msgpack.packb(h)
+
+
+@pytest.mark.parametrize("frames, reason", [
+    ([], "empty"),
+    ([b"\xc1garbage"], "bad_header"),
+    ([_header(v=2), b"\0" * 8], "bad_version"),
+    ([_header(kind="pickle"), b"\0" * 8], "bad_kind"),
+    ([_header(arrays=[["a", "object", [2]]]), b"\0" * 8], "bad_dtype"),
+    ([_header(), b"\0" * 7], "size_mismatch"),
+    ([_header()], "frame_count"),
+    ([_header(actor_id=-1), b"\0" * 8], "bad_header"),
+    ([_header(arrays=[["a", "float32", [-2]]]), b"\0" * 8], "bad_header"),
+])
+def test_malformed_messages_are_rejected_with_a_reason(frames, reason):
+    with pytest.raises(WireError) as info:
+        decode(frames)
+    assert info.value.reason == reason
+
+
+def test_size_limit_is_enforced():
+    frames = as_bytes(encode(Message("fragment", 0, 0, 0, {"a": np.zeros(1000, np.float64)})))
+    with pytest.raises(WireError) as info:
+        decode(frames, max_bytes=4000)
+    assert info.value.reason == "too_large"
+
+
+VALID = as_bytes(encode(fragment_message(make_fragment())))
+
+
+def _mutate(data: st.DataObject) -> list[bytes]:
+    frames = list(VALID)
+    choice = data.draw(st.integers(0, 4))
+    if choice == 0:  # random frame list
+        return data.draw(st.lists(st.binary(max_size=64), max_size=12))
+    if choice == 1:  # truncate a frame
+        i = data.draw(st.integers(0, len(frames) - 1))
+        frames[i] = frames[i][: data.draw(st.integers(0, max(0, len(frames[i]) - 1)))]
+    elif choice == 2:  # flip bytes anywhere
+        i = data.draw(st.integers(0, len(frames) - 1))
+        if frames[i]:
+            buf = bytearray(frames[i])
+            for _ in range(data.draw(st.integers(1, 4))):
+                buf[data.draw(st.integers(0, len(buf) - 1))] = data.draw(st.integers(0, 255))
+            frames[i] = bytes(buf)
+    elif choice == 3:  # drop or duplicate frames
+        i = data.draw(st.integers(0, len(frames) - 1))
+        frames = frames[:i] + frames[i + 1:] if data.draw(st.booleans()) else frames + [frames[i]]
+    else:  # a well-formed header with arbitrary field values
+        h = msgpack.unpackb(frames[0])
+        key = data.draw(st.sampled_from(sorted(h)))
+        h[key] = data.draw(st.one_of(st.integers(-5, 2**40), st.text(max_size=5), st.none(),
+                                     st.lists(st.integers(-2**31, 2**31), max_size=3), st.just(h[key])))
+        frames[0] = msgpack.packb(h)
+    return frames
+
+
+@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_fuzzed_frames_are_decoded_exactly_or_rejected(data):
+    frames = _mutate(data)
+    decoder = FrameDecoder()
+    try:
+        msg = decode(frames)
+    except WireError:
+        assert decoder.accept(frames) is None and decoder.num_rejected == 1
+        return
+    # Accepted: every array must equal the bytes it was decoded from.
+    for (name, dtype, shape), frame in zip(msgpack.unpackb(frames[0])["arrays"], frames[1:]):
+        assert msg.arrays[name].tobytes() == frame
+        assert msg.arrays[name].shape == tuple(shape)
+    decoder.accept(frames)  # never raises, whether or not the arrays form a fragment
+    assert decoder.received + decoder.num_rejected == 1
+
+
+def test_fragment_survives_the_socket_and_garbage_is_counted():
+    receiver = TrajectoryReceiver()
+    sender = TrajectorySender(receiver.endpoint)
+    try:
+        sender.send_frames([b"not msgpack", b"x"])
+        frag = make_fragment(discrete=True, version=7, seq=3)
+        sender.send(frag)
+        got = None
+        deadline = time.time() + 5
+        while got is None and time.time() < deadline:
+            got = receiver.recv(200)
+        assert got is not None and got.policy_version == 7 and got.seq == 3
+        for name, arr in frag.arrays().items():
+            np.testing.assert_array_equal(getattr(got, name), arr)
+        assert receiver.decoder.rejected["bad_header"] == 1
+    finally:
+        sender.close()
+        receiver.close()
+
+
+def test_full_queue_blocks_the_sender_instead_of_growing():
+    cfg = TransportConfig(sndhwm=1, rcvhwm=1, send_timeout_ms=300)
+    receiver = TrajectoryReceiver(config=cfg)
+    sender = TrajectorySender(receiver.endpoint, cfg)
+    big = make_fragment(t=64, m=16, obs_dim=256)  # ~2 MB: beyond what socket buffers absorb
+    sent = 0
+    try:
+        with pytest.raises(zmq.Again):
+            for _ in range(50):
+                sender.send(big)
+                sent += 1
+        assert sent < 50
+        taken = 0
+        while receiver.recv(500) is not None:
+            taken += 1
+        assert taken == sent  # nothing lost: what was queued arrives
+    finally:
+        sender.close()
+        receiver.close()
