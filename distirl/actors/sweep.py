@@ -315,7 +315,8 @@ def write_report(root: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> di
         "overrides": [override_text(k, best_row[k]) for k in cfg.params],
         "trial_id": best_row["trial_id"],
         "run_dir": best_row["run_dir"],
-        "summary": {k: v for k, v in best_row.items() if k not in cfg.params and k not in ("trial_id", "run_dir")},
+        "summary": {k: v for k, v in best_row.items()
+                    if k not in cfg.params and k not in ("trial_id", "run_dir", "error", "experiment_tag")},
         "num_trials": len(rows),
         "num_failed": len(rows) - len(good),
         "base": cfg.base,
