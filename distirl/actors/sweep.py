@@ -231,18 +231,18 @@ def main(argv: Sequence[str]) -> Path:
     base = find_base(cfg.base, sweep_file)
     fixed = [override_text(k, v) for k, v in cfg.fixed.items()] + list(args.overrides)
     check_trials(cfg, base, fixed)
-    name = args.name or cfg.name or sweep_file.stem
-    root = Path(args.out or cfg.out).resolve() / name
-    if (root / "trials.csv").exists():
-        root = root.parent / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    root.mkdir(parents=True, exist_ok=True)
-    (root / "sweep.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
     from ray import tune
 
     try:
         searcher = tune.create_searcher(cfg.search, metric=cfg.metric, mode=cfg.mode)
     except Exception as exc:  # an unknown name or a searcher whose package is absent
         raise ConfigError(f"search: cannot create Tune search algorithm {cfg.search!r}: {exc}") from None
+    name = args.name or cfg.name or sweep_file.stem
+    root = Path(args.out or cfg.out).resolve() / name
+    if (root / "trials.csv").exists():
+        root = root.parent / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "sweep.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
     started = _ensure_ray(args.address)
     try:
         trainable = tune.with_resources(

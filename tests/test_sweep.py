@@ -1,0 +1,87 @@
+"""``launch.py sweep``: a tiny Ray Tune grid and a random search end to end, and bad sweep input."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from distirl.actors.sweep import main, override_text
+from distirl.cli import REPO_ROOT
+from distirl.config import ConfigError, parse_override
+
+BASE = str(REPO_ROOT / "configs" / "easy21_qlearning.yaml")
+
+
+def _write(tmp_path: Path, **data) -> Path:
+    body = {"name": "tiny", "base": BASE, "metric": "win_rate", "mode": "max",
+            "fixed": {"train.episodes": 3000, "train.eval_every": 1500}}
+    body.update(data)
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(body))
+    return path
+
+
+def _rows(root: Path) -> list[dict]:
+    with (root / "trials.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.ray
+def test_grid_sweep_writes_trials_heatmap_best(tmp_path, ray_session):
+    sweep = _write(tmp_path, params={"agent.gamma": [0.5, 1.0], "agent.epsilon": {"grid": [0.1, 0.6]}})
+    root = main([str(sweep), "--out", str(tmp_path / "runs")])
+    assert ray_session.is_initialized()  # the shared Ray was reused, not shut down
+    rows = _rows(root)
+    assert sorted((float(r["agent.gamma"]), float(r["agent.epsilon"])) for r in rows) == [
+        (0.5, 0.1), (0.5, 0.6), (1.0, 0.1), (1.0, 0.6)]
+    assert (root / "heatmap.png").stat().st_size > 0
+    for r in rows:  # every trial ran through launch.py's path into its own folder
+        run = Path(r["run_dir"])
+        assert run.parent == root / "trials"
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        assert cfg["agent"]["gamma"] == float(r["agent.gamma"]) and cfg["train"]["episodes"] == 3000
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["win_rate"] == pytest.approx(float(r["win_rate"]))
+    best = json.loads((root / "best.json").read_text())
+    assert best["value"] == pytest.approx(max(float(r["win_rate"]) for r in rows))
+    assert best["num_trials"] == 4 and best["num_failed"] == 0
+
+
+@pytest.mark.ray
+def test_random_search_over_other_keys(tmp_path, ray_session):
+    sweep = _write(tmp_path, name="rand", num_samples=2, metric="expected_return",
+                   params={"agent.alpha": {"loguniform": [0.01, 0.3]}, "env.dealer_stick": {"choice": [16, 17]}},
+                   fixed={"train.episodes": 2000, "train.eval_every": 2000, "agent.alpha_schedule": "constant"})
+    root = main([str(sweep), "--out", str(tmp_path / "runs")])
+    rows = _rows(root)
+    assert len(rows) == 2
+    for r in rows:
+        assert 0.01 <= float(r["agent.alpha"]) <= 0.3 and int(r["env.dealer_stick"]) in (16, 17)
+    assert (root / "heatmap.png").is_file()
+    best = json.loads((root / "best.json").read_text())
+    assert best["value"] == pytest.approx(max(float(r["expected_return"]) for r in rows))
+
+
+@pytest.mark.parametrize("data,needle", [
+    ({"params": {"agent.nope": [1, 2]}}, "agent.nope"),
+    ({"params": {"env.dealer_stick": [17, 30]}}, "env.dealer_stick"),
+    ({"params": {"agent.gamma": {"gaussian": [0, 1]}}}, "gaussian"),
+    ({"params": {"agent.gamma": [0.5]}, "colour": "red"}, "colour"),
+    ({"params": {"agent.gamma": {"uniform": [0.1, 1.0]}}, "search": "nosuch"}, "search"),
+    ({"params": {"agent.gamma": [0.5]}, "search": "hyperopt"}, "grid"),
+    ({"params": {"agent.gamma": {"uniform": [0.1, 1.0]}}, "search": "hyperopt"}, "search"),
+    ({"params": {"agent.gamma": [0.5]}, "base": "configs/missing.yaml"}, "base"),
+])
+def test_bad_sweep_input_fails_before_ray(tmp_path, data, needle):
+    with pytest.raises(ConfigError, match=needle):
+        main([str(_write(tmp_path, **data)), "--out", str(tmp_path / "runs")])
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("value", [1e-05, 0.1, 3.0, 2.5e10, 17, True, "constant", [1, 2]])
+def test_override_text_round_trips_through_yaml(value):
+    key, parsed = parse_override(override_text("a.b", value))
+    assert key == ["a", "b"] and parsed == value and type(parsed) is type(value)
