@@ -203,16 +203,16 @@ def run_dp(cfg: Easy21DPJob, folder: Any, ctx: JobContext) -> dict[str, Any]:
     def log(it: int, v: np.ndarray, policy: np.ndarray) -> None:
         folder.log(it, {**score_policy(model, policy).as_dict(), "start_value": float(model.start @ v)})
 
-    t = time.perf_counter()
     if cfg.job == "easy21_value_iteration":
-        result = value_iteration(model, cfg.agent, on_iteration=log)
-        reference = policy_iteration(model, DPConfig(gamma=cfg.agent.gamma))
+        solve, reference = value_iteration, policy_iteration(model, DPConfig(gamma=cfg.agent.gamma))
         method = "policy_iteration"
     else:
-        result = policy_iteration(model, cfg.agent, on_iteration=log)
-        reference = value_iteration(model, DPConfig(gamma=cfg.agent.gamma, tol=1e-14))
+        solve, reference = policy_iteration, value_iteration(model, DPConfig(gamma=cfg.agent.gamma, tol=1e-14))
         method = "value_iteration"
+    t = time.perf_counter()
+    solve(model, cfg.agent)  # timed without the per-iteration logging
     solve_s = time.perf_counter() - t
+    result = solve(model, cfg.agent, on_iteration=log)
     score = score_policy(model, result.policy)
     _, best = optimum(model)
     np.save(folder.checkpoints / "v.npy", result.v)
