@@ -300,10 +300,10 @@ def test_upright_state_gives_maximum_reward(env_id, upright):
     u = env.unwrapped
     r_max = u.reward_range[1]
     zero = np.zeros(env.action_space.shape)
-    env.reset(seed=0, options={"state": np.array(upright)})
-    u._state = (np.concatenate([np.array(upright), np.zeros(6)]) if u.state_dim == 14 else np.array(upright))
-    _, r, _, _, _ = env.step(zero)
+    obs, _ = env.reset(seed=0, options={"state": np.array(upright)})   # the reset's substeps keep it upright
+    obs1, r, _, _, _ = env.step(zero)
     assert math.isclose(r, r_max, rel_tol=1e-12)
+    assert math.isclose(u.reward_batch(obs, zero, obs1)[0], r_max, rel_tol=1e-7)
     rng = np.random.default_rng(10)
     obs = _random_obs(env, rng, 2000)
     acts = rng.uniform(env.action_space.low, env.action_space.high, (2000,) + env.action_space.shape)

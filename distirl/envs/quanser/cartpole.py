@@ -140,7 +140,7 @@ def cartpole_momentum(s: np.ndarray, p: CartpoleParams) -> np.ndarray:
 
 def cartpole_ctrl_step(s: np.ndarray, a: np.ndarray, p: CartpoleParams, *, dt: float, n_sub: int,
                        method: str = "euler", noise: np.ndarray | None = None) -> np.ndarray:
-    """One control step: ``n_sub`` substeps at voltage ``a`` (plus ``noise[i]`` at substep i, shape ``(n_sub, B, 1)``)."""
+    """One control step: ``n_sub`` substeps at voltage ``a``, plus ``noise[i]`` at substep i (``(n_sub, B, 1)``)."""
     for i in range(n_sub):
         u = a if noise is None else a + noise[i]
         s = integrate_step(lambda x, v: cartpole_derivative(x, v, p), s, u, dt, n_q=2, method=method)
