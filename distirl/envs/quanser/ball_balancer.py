@@ -27,6 +27,7 @@ Deliberate deviations from the original:
 - The filter runs in float64 state-space form (the original cast its coefficients to float32, a relative
   change of ~1e-8); the reset sample is not cast to float32. No console printing on termination.
 - ``integrator="rk4"`` is offered besides the original semi-implicit Euler (the default).
+- The goal is fixed at the origin (the original's ``state_des`` argument is not offered).
 """
 from __future__ import annotations
 

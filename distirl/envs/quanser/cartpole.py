@@ -21,6 +21,8 @@ Deliberate deviations from the original:
   same seed gives the same episode; ``action_noise=0`` turns it off. :meth:`CartpoleSwingEnv.dynamics`
   is the noise-free model.
 - Observations are float32 (the original returned float64 arrays against a float32 box).
+- ``info["state"]`` keeps th unwrapped (the original wrapped the returned th to [-pi, pi)); the
+  stabilisation ids (CartpoleStab*) are not implemented.
 - ``integrator="rk4"`` is offered besides the original semi-implicit Euler (the default).
 - Kept on purpose: copy A's sign of the centripetal term in the cart equation (``- mp pl sin th th_dot^2``);
   the Lagrangian of this mass matrix has ``+`` (copy B). ``CartpoleParams.centripetal_sign = +1`` gives the

@@ -19,7 +19,9 @@ Deliberate deviations from the original:
 - gymnasium 1.x API: ``reset(seed=, options=) -> (obs, info)``, 5-tuple ``step``; ``options={"state": s}``
   replaces the sampled initial state (the calibration steps still run).
 - The simulation runs in float64 (the original kept its state in float32); observations are float32.
-- A bad action raises ValueError (the original asserted); ``info`` holds ``state`` and ``applied_action``.
+- A bad action raises ValueError (the original asserted); ``info`` holds ``state`` and ``applied_action``
+  (the original's ``s`` and ``a``). The ``Parameterized`` wrapper becomes the ``params=QubeParams(...)`` argument.
+- Not implemented: copy B's variant (50 Hz control, filtered velocities) and the real-robot ids.
 - ``integrator="rk4"`` is offered besides the original semi-implicit Euler (the default).
 """
 from __future__ import annotations
