@@ -178,7 +178,8 @@ def run_learner(cfg: Any, folder: Any, ctx: JobContext, learner_cls: type) -> di
     np.save(folder.checkpoints / "q.npy", learner.q_table())
     np.save(folder.checkpoints / "counts.npy", learner.counts())
     hlines = {f"optimum {best.win_rate:.4f}": best.win_rate, f"target {target:.4f}": target}
-    folder.plot("win_rate", hlines=hlines, title=f"{cfg.job} (dealer sticks at {cfg.env.dealer_stick})")
+    folder.plot("win_rate", hlines=hlines, title=f"{cfg.job} (dealer sticks at {cfg.env.dealer_stick}); x = episodes")
+    plot_policy(folder.path / "policy.png", learner.greedy_policy(), best_result.policy, title=cfg.job)
     folder.plot("expected_return", filename="expected_return.png",
                 hlines={f"optimum {best.expected_return:.4f}": best.expected_return})
     return {
@@ -193,6 +194,28 @@ def run_learner(cfg: Any, folder: Any, ctx: JobContext, learner_cls: type) -> di
         "episodes_per_s": learner.episodes / train_s if train_s > 0 else None,
         "dealer_stick": cfg.env.dealer_stick,
     }
+
+
+def plot_policy(path: Any, policy: np.ndarray, optimal: np.ndarray, *, title: str = "") -> None:
+    """Greedy policy next to the optimal one over (player sum, dealer card); x marks disagreements."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4), sharey=True)
+    for ax, pol, name in ((axes[0], policy, title or "learned"), (axes[1], optimal, "optimal")):
+        grid = pol.reshape(10, 21).T  # rows: player sum 1..21, columns: dealer card 1..10
+        ax.imshow(grid, origin="lower", cmap="coolwarm", vmin=0, vmax=1, aspect="auto",
+                  extent=(0.5, 10.5, 0.5, 21.5))
+        ax.set_xlabel("dealer first card")
+        ax.set_title(f"{name} (blue hit, red stick)")
+    bad = np.argwhere(policy.reshape(10, 21) != optimal.reshape(10, 21))
+    axes[0].scatter(bad[:, 0] + 1, bad[:, 1] + 1, marker="x", color="k", s=14)
+    axes[0].set_ylabel("player sum")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def run_dp(cfg: Easy21DPJob, folder: Any, ctx: JobContext) -> dict[str, Any]:
@@ -214,11 +237,12 @@ def run_dp(cfg: Easy21DPJob, folder: Any, ctx: JobContext) -> dict[str, Any]:
     solve_s = time.perf_counter() - t
     result = solve(model, cfg.agent, on_iteration=log)
     score = score_policy(model, result.policy)
-    _, best = optimum(model)
+    best_result, best = optimum(model)
     np.save(folder.checkpoints / "v.npy", result.v)
     np.save(folder.checkpoints / "policy.npy", result.policy)
     folder.plot("win_rate", x="step", hlines={f"optimum {best.win_rate:.4f}": best.win_rate},
                 title=f"{cfg.job} (dealer sticks at {cfg.env.dealer_stick}); x = iteration")
+    plot_policy(folder.path / "policy.png", result.policy, best_result.policy, title=cfg.job)
     return {
         **score.as_dict(),
         **_optimum_keys(best),

@@ -69,7 +69,8 @@ def policy_iteration(
     policy = np.full(S, A - 1, dtype=int) if initial_policy is None else np.asarray(initial_policy, dtype=int)
     history: list[float] = []
     for it in range(1, cfg.max_iterations + 1):
-        v = policy_evaluation(model.P, model.R, as_policy_matrix(policy, A), cfg.gamma, getattr(model, "block_size", None))
+        pi = as_policy_matrix(policy, A)
+        v = policy_evaluation(model.P, model.R, pi, cfg.gamma, getattr(model, "block_size", None))
         q = q_from_v(model.P, model.R, v, cfg.gamma)
         best = q.max(axis=1)
         # keep the current action unless another is strictly better (no cycling between ties)
