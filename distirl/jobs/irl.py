@@ -1,0 +1,408 @@
+"""Classic IRL jobs: irl_linear, irl_app, irl_mmp, irl_maxent, irl_deep_maxent.
+
+Tabular runs (gridworld, objectworld) score the learned reward by expected value difference and
+reward correlation and save ``mdp.npz`` and ``reward.npy``; MountainCar runs train a policy on the
+learned reward and report its true return on the real MountainCar-v0.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal
+
+import numpy as np
+
+from distirl.config import ConfigError, RunConfig
+from distirl.envs.gridworld import GridworldSpec, ObjectworldSpec, gridworld, objectworld
+from distirl.envs.tabular_mdp import MDPError, TabularMDP
+from distirl.irl.app import APPConfig, ApprenticeshipLearning
+from distirl.irl.deep_maxent import DeepMaxEntConfig, DeepMaxEntIRL
+from distirl.irl.demos import Demonstrations, expert_policy, feature_counts, sample_trajectories
+from distirl.irl.linear import LinearIRL, LinearIRLConfig
+from distirl.irl.maxent import IRLResult, MaxEntConfig, MaxEntIRL
+from distirl.irl.mmp import MaximumMarginPlanning, MMPConfig
+from distirl.irl.solve import (expected_value_difference, feature_expectations, optimal_policy,
+                               reward_correlation)
+from distirl.jobs import Job
+
+
+@dataclass(frozen=True)
+class EnvSection:
+    """Which tabular world to build."""
+
+    kind: Literal["gridworld", "objectworld", "mountaincar"] = "gridworld"
+    """World type."""
+    size: int = 16
+    """Grid side N (gridworld, objectworld)."""
+    slip: float = 0.3
+    """Probability of a random move."""
+    discount: float = 0.9
+    """Discount gamma of the tabular worlds (MountainCar uses mountaincar.discount)."""
+    horizon: int = 32
+    """Demonstration length T (MountainCar uses mountaincar.horizon)."""
+    features: str = "onehot"
+    """Gridworld: onehot | coords | blocks; objectworld: continuous | discrete."""
+    block: int = 4
+    """Macrocell side for gridworld 'blocks' features / 'random_blocks' reward."""
+    reward: str = "cells"
+    """Gridworld reward: cells | random_blocks."""
+    reward_cells: tuple[tuple[int, int, float], ...] = ((-1, -1, 1.0),)
+    """Gridworld (row, col, value) rewards."""
+    density: float = 0.1
+    """Gridworld 'random_blocks' density."""
+    n_objects: int = 25
+    """Objectworld objects."""
+    n_colours: int = 2
+    """Objectworld colours."""
+    seed: int = 0
+    """Seed of the world layout / random reward."""
+
+
+@dataclass(frozen=True)
+class DemoSection:
+    """Expert demonstrations on tabular worlds."""
+
+    n_demos: int = 64
+    """Number of trajectories."""
+    expert: Literal["optimal", "boltzmann"] = "optimal"
+    """Expert type under the true reward."""
+    beta: float = 10.0
+    """Boltzmann inverse temperature."""
+    seed: int = 0
+    """Seed of the sampled trajectories (offset by the run seed)."""
+
+
+@dataclass(frozen=True)
+class CurveSection:
+    """EVD / correlation against the number of demonstrations (writes evd.png, evd_table.csv)."""
+
+    demo_counts: tuple[int, ...] = ()
+    """Demonstration counts to sweep, e.g. [1, 4, 16, 64, 256]; empty skips the curve."""
+    seeds: int = 3
+    """Demonstration seeds per count."""
+
+
+@dataclass(frozen=True)
+class MountainCarSection:
+    """MountainCar-v0 runs (env.kind = mountaincar)."""
+
+    demos_path: str = "data/demos/mountaincar_expert.npz"
+    """Scripted expert demonstrations (python -m distirl.envs.mountaincar record)."""
+    samples_per_cell: int = 50
+    """Real-env transitions per (cell, action) for the estimated model."""
+    estimator: Literal["serial", "ray"] = "serial"
+    """Estimate the model in this process or over Ray actors."""
+    features: Literal["onehot", "rbf"] = "onehot"
+    """State features."""
+    n_rbf: int = 5
+    """RBF centres per dimension."""
+    discount: float = 0.99
+    """Discount (the seed's 0.99)."""
+    horizon: int = 130
+    """Demonstration length (the seed's 130)."""
+    mc_rollouts: int = 20
+    """APP: real-env rollouts per learner for Monte Carlo feature expectations (0 = exact on the model)."""
+    eval_episodes: int = 100
+    """Evaluation episodes on the real env."""
+
+
+@dataclass(frozen=True)
+class _Base:
+    job: str = ""
+    """Job name."""
+    run: RunConfig = field(default_factory=RunConfig)
+    """Run settings."""
+    env: EnvSection = field(default_factory=EnvSection)
+    """World."""
+    demos: DemoSection = field(default_factory=DemoSection)
+    """Demonstrations (tabular worlds)."""
+    curve: CurveSection = field(default_factory=CurveSection)
+    """Demonstration-count curve."""
+    mountaincar: MountainCarSection = field(default_factory=MountainCarSection)
+    """MountainCar settings."""
+
+
+@dataclass(frozen=True)
+class LinearJobConfig(_Base):
+    """irl_linear: Ng & Russell's LP from the expert's (known) policy."""
+
+    linear: LinearIRLConfig = field(default_factory=LinearIRLConfig)
+    """LP settings."""
+
+
+@dataclass(frozen=True)
+class APPJobConfig(_Base):
+    """irl_app: apprenticeship learning."""
+
+    app: APPConfig = field(default_factory=APPConfig)
+    """APP settings."""
+    expert_mu: Literal["exact", "demos"] = "exact"
+    """Tabular worlds: expert feature expectations exact (known model and policy) or from demos."""
+
+
+@dataclass(frozen=True)
+class MMPJobConfig(_Base):
+    """irl_mmp: maximum margin planning."""
+
+    mmp: MMPConfig = field(default_factory=MMPConfig)
+    """MMP settings."""
+
+
+@dataclass(frozen=True)
+class MaxEntJobConfig(_Base):
+    """irl_maxent: MaxEnt IRL with a linear reward."""
+
+    maxent: MaxEntConfig = field(default_factory=MaxEntConfig)
+    """MaxEnt settings."""
+
+
+@dataclass(frozen=True)
+class DeepMaxEntJobConfig(_Base):
+    """irl_deep_maxent: MaxEnt IRL with an MLP reward."""
+
+    deep: DeepMaxEntConfig = field(default_factory=DeepMaxEntConfig)
+    """Deep MaxEnt settings."""
+
+
+def make_world(env: EnvSection) -> TabularMDP:
+    """Build the gridworld or objectworld of an env section."""
+    if env.kind == "gridworld":
+        return gridworld(GridworldSpec(size=env.size, slip=env.slip, reward_cells=env.reward_cells,
+                                       discount=env.discount, horizon=env.horizon, features=env.features,
+                                       block=env.block, reward=env.reward, seed=env.seed, density=env.density))
+    if env.kind == "objectworld":
+        feats = env.features if env.features != "onehot" else "continuous"
+        return objectworld(ObjectworldSpec(size=env.size, n_objects=env.n_objects, n_colours=env.n_colours,
+                                           slip=env.slip, discount=env.discount, horizon=env.horizon,
+                                           features=feats, seed=env.seed))
+    raise ConfigError(f"env.kind {env.kind!r} is not a tabular world")
+
+
+def learn(cfg: Any, mdp: TabularMDP, demos: Demonstrations | None, pi_E: np.ndarray | None,
+          mu_fn: Callable | None = None, mu_E: np.ndarray | None = None) -> IRLResult:
+    """Run the job's algorithm on one MDP and demonstration set."""
+    if cfg.job == "irl_maxent":
+        return MaxEntIRL(mdp, cfg.maxent).fit(demos.states)
+    if cfg.job == "irl_deep_maxent":
+        import torch
+
+        torch.set_num_threads(1)
+        return DeepMaxEntIRL(mdp, cfg.deep).fit(demos.states)
+    if cfg.job == "irl_mmp":
+        return MaximumMarginPlanning(mdp, cfg.mmp).fit(demos)
+    if cfg.job == "irl_linear":
+        return LinearIRL(mdp, cfg.linear).fit(pi_E.argmax(axis=1))
+    if cfg.job == "irl_app":
+        T = None if cfg.expert_mu == "exact" and cfg.env.kind != "mountaincar" else demos.states.shape[1]
+        if mu_E is None:
+            mu_E = (feature_expectations(mdp, pi_E) if T is None
+                    else feature_counts(mdp.features, demos.states, mdp.discount))
+        app = ApprenticeshipLearning(
+            cfg.app, rl_step=lambda w: optimal_policy(mdp, mdp.features @ w),
+            feature_expectations=mu_fn or (lambda pi: feature_expectations(mdp, pi, horizon=T)),
+            initial_policy=lambda rng: np.eye(mdp.n_actions)[rng.integers(mdp.n_actions, size=mdp.n_states)])
+        return app.fit(mu_E, mdp.features)
+    raise ConfigError(f"unknown IRL job {cfg.job!r}")
+
+
+def score(mdp: TabularMDP, reward: np.ndarray) -> dict[str, float]:
+    """EVD, relative EVD and reward correlation of a learned reward."""
+    out = expected_value_difference(mdp, mdp.true_reward, reward)
+    out["reward_correlation"] = reward_correlation(mdp.true_reward, reward)
+    return out
+
+
+def _log_history(folder: Any, res: IRLResult) -> list[str]:
+    cols: list[str] = []
+    for i, h in enumerate(res.history):
+        row = {k: v for k, v in h.items() if isinstance(v, (int, float)) and k != "iteration"}
+        cols += [k for k in row if k not in cols]
+        folder.log(int(h.get("iteration", i)), row)
+    return cols
+
+
+def run_tabular(cfg: Any, folder: Any) -> dict[str, Any]:
+    """Gridworld / objectworld run: demos, learn, score, save arrays and plots, optional curve."""
+    mdp = make_world(cfg.env)
+    pi_E = expert_policy(mdp, mdp.true_reward, kind=cfg.demos.expert, beta=cfg.demos.beta)
+    seed = cfg.run.seed + cfg.demos.seed
+    demos = sample_trajectories(mdp, pi_E, cfg.demos.n_demos, mdp.horizon, np.random.default_rng(seed))
+    t0 = time.perf_counter()
+    res = learn(cfg, mdp, demos, pi_E)
+    learn_s = time.perf_counter() - t0
+    metrics = score(mdp, res.reward)
+    cols = _log_history(folder, res)
+    mdp.save(str(folder.path / "mdp.npz"))
+    np.save(folder.path / "reward.npy", res.reward)
+    plot_reward_maps(folder.path / "reward.png", mdp, res.reward, cfg.env.size, title=cfg.job)
+    if cols:
+        folder.plot([c for c in cols if c in ("objective", "t", "grad_norm", "subgrad_norm")][:2] or cols[:1])
+    summary: dict[str, Any] = {
+        "evd": metrics["evd"], "evd_relative": metrics["evd_relative"],
+        "reward_correlation": metrics["reward_correlation"], "optimal_value": metrics["optimal_value"],
+        "n_demos": 0 if cfg.job == "irl_linear" else cfg.demos.n_demos, "learn_s": learn_s,
+        "status": res.status, "n_states": mdp.n_states, "n_features": mdp.n_features,
+    }
+    if cfg.job == "irl_app":
+        info = res.info or {}
+        summary.update({k: info.get(k) for k in ("iterations", "rl_steps", "t", "feature_match_error")})
+    if cfg.job == "irl_linear":
+        summary["expert_policy_known"] = True
+    if cfg.curve.demo_counts:
+        summary["curve"] = run_curve(cfg, mdp, pi_E, folder)
+    return summary
+
+
+def run_curve(cfg: Any, mdp: TabularMDP, pi_E: np.ndarray, folder: Any) -> list[dict[str, float]]:
+    """EVD and correlation against the number of demonstrations; writes evd.png and evd_table.csv."""
+    rows = []
+    for n in cfg.curve.demo_counts:
+        for k in range(cfg.curve.seeds):
+            rng = np.random.default_rng(cfg.run.seed + 7919 * (k + 1) + n)
+            demos = sample_trajectories(mdp, pi_E, n, mdp.horizon, rng)
+            m = score(mdp, learn(cfg, mdp, demos, pi_E).reward)
+            rows.append({"n_demos": n, "seed": k, "evd": m["evd"], "evd_relative": m["evd_relative"],
+                         "reward_correlation": m["reward_correlation"]})
+    return write_evd_curve(folder.path, rows, title=f"{cfg.job} on {cfg.env.kind} {cfg.env.size}x{cfg.env.size}")
+
+
+def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
+    """MountainCar: estimated model, scripted demos, learned reward, VI policy, real-env return."""
+    from distirl.envs import mountaincar as mc
+
+    m = cfg.mountaincar
+    if cfg.job not in ("irl_app", "irl_maxent", "irl_deep_maxent", "irl_mmp"):
+        raise ConfigError(f"{cfg.job} does not run on env.kind=mountaincar")
+    spec = mc.MountainCarSpec(samples_per_cell=m.samples_per_cell, features=m.features, n_rbf=m.n_rbf,
+                              discount=m.discount, horizon=m.horizon, seed=cfg.run.seed)
+    t0 = time.perf_counter()
+    if m.estimator == "ray" and not ctx.serial:
+        from distirl.actors.mdp_estimation import estimate_counts_ray
+
+        counts = estimate_counts_ray(spec.samples_per_cell, spec.seed, workers=ctx.workers or 2,
+                                     address=ctx.address)
+    else:
+        counts = mc.sample_cell_transitions(range(mc.N_CELLS), spec.samples_per_cell, spec.seed)
+    mdp = mc.mdp_from_counts(counts, mc.reset_distribution(1000, spec.seed), spec)
+    model_s = time.perf_counter() - t0
+    raw, lengths = mc.load_expert_demos(m.demos_path)
+    states, actions = mc.demos_to_states(raw[:, :m.horizon], np.minimum(lengths, m.horizon))
+    demos = Demonstrations(states=states, actions=actions)
+    mu_fn = None
+    if cfg.job == "irl_app" and m.mc_rollouts > 0:
+        def mu_fn(pi: np.ndarray) -> np.ndarray:
+            roll = mc.rollout_states(pi.argmax(axis=1), m.mc_rollouts, m.horizon, 50_000 + cfg.run.seed)
+            return feature_counts(mdp.features, roll, mdp.discount)
+    t1 = time.perf_counter()
+    res = learn(cfg, mdp, demos, None, mu_fn=mu_fn)
+    learn_s = time.perf_counter() - t1
+    _log_history(folder, res)
+    policy = optimal_policy(mdp, res.reward).argmax(axis=1)
+    t2 = time.perf_counter()
+    returns = mc.evaluate_table_policy(policy, m.eval_episodes, seed=10_000 + cfg.run.seed)
+    eval_s = time.perf_counter() - t2
+    mdp.save(str(folder.path / "mdp.npz"))
+    np.save(folder.path / "reward.npy", res.reward)
+    np.save(folder.path / "policy.npy", policy)
+    plot_mountaincar_maps(folder.path / "reward.png", res.reward, states, title=cfg.job)
+    expert = np.load(m.demos_path)["returns"]
+    summary = {"true_return": float(returns.mean()), "true_return_std": float(returns.std()),
+               "eval_episodes": int(m.eval_episodes), "expert_return": float(expert.mean()),
+               "n_demos": int(raw.shape[0]), "model_s": model_s, "learn_s": learn_s, "eval_s": eval_s,
+               "model_transitions": int(counts.sum()), "status": res.status,
+               "evd": None, "evd_relative": None, "reward_correlation": None}
+    if cfg.job == "irl_app":
+        info = res.info or {}
+        summary.update({k: info.get(k) for k in ("iterations", "rl_steps", "t", "feature_match_error")})
+    return summary
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_reward_maps(path: Any, mdp: TabularMDP, reward: np.ndarray, n: int, title: str = "") -> None:
+    """Learned reward next to the true one, as N x N maps."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
+    for ax, data, name in ((axes[0], mdp.true_reward, "true reward"), (axes[1], reward, f"learned ({title})")):
+        im = ax.imshow(np.asarray(data).reshape(n, n), cmap="viridis")
+        ax.set_title(name)
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_mountaincar_maps(path: Any, reward: np.ndarray, states: np.ndarray, title: str = "") -> None:
+    """Learned reward over (position, velocity) next to the expert's visitation (the true reward is -1)."""
+    plt = _pyplot()
+    visits = np.bincount(states.ravel(), minlength=401)[:400].reshape(20, 20)
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
+    for ax, data, name in ((axes[0], visits, "expert visits (true reward -1/step)"),
+                           (axes[1], reward[:400].reshape(20, 20), f"learned ({title})")):
+        im = ax.imshow(data, origin="lower", extent=(-1.2, 0.6, -0.07, 0.07), aspect="auto")
+        ax.set_xlabel("position")
+        ax.set_ylabel("velocity")
+        ax.set_title(name, fontsize=9)
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write_evd_curve(folder_path: Any, rows: list[dict], title: str = "") -> list[dict[str, float]]:
+    """Write evd_table.csv (every run) and evd.png (mean +- std over seeds); return the means."""
+    import csv
+
+    with open(folder_path / "evd_table.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    counts = sorted({r["n_demos"] for r in rows})
+    means = []
+    for n in counts:
+        sel = [r for r in rows if r["n_demos"] == n]
+        means.append({"n_demos": n, **{k: float(np.nanmean([r[k] for r in sel]))
+                                       for k in ("evd", "evd_relative", "reward_correlation")},
+                      "evd_relative_std": float(np.nanstd([r["evd_relative"] for r in sel]))})
+    plt = _pyplot()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    a1.errorbar(counts, [m["evd_relative"] for m in means], yerr=[m["evd_relative_std"] for m in means], marker="o")
+    a1.set_xscale("log")
+    a1.set_xlabel("demonstrations")
+    a1.set_ylabel("EVD / optimal value")
+    a1.axhline(0.05, color="grey", linestyle="--", linewidth=1)
+    a2.plot(counts, [m["reward_correlation"] for m in means], marker="o")
+    a2.set_xscale("log")
+    a2.set_xlabel("demonstrations")
+    a2.set_ylabel("Pearson r (learned, true)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(folder_path / "evd.png", dpi=100)
+    plt.close(fig)
+    return means
+
+
+def run(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
+    """Entry point shared by the five IRL jobs."""
+    try:
+        if cfg.env.kind == "mountaincar":
+            return run_mountaincar(cfg, folder, ctx)
+        return run_tabular(cfg, folder)
+    except MDPError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+JOBS = {
+    "irl_linear": Job(config_cls=LinearJobConfig, run=run),
+    "irl_app": Job(config_cls=APPJobConfig, run=run),
+    "irl_mmp": Job(config_cls=MMPJobConfig, run=run),
+    "irl_maxent": Job(config_cls=MaxEntJobConfig, run=run),
+    "irl_deep_maxent": Job(config_cls=DeepMaxEntJobConfig, run=run),
+}
