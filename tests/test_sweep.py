@@ -85,3 +85,14 @@ def test_bad_sweep_input_fails_before_ray(tmp_path, data, needle):
 def test_override_text_round_trips_through_yaml(value):
     key, parsed = parse_override(override_text("a.b", value))
     assert key == ["a", "b"] and parsed == value and type(parsed) is type(value)
+
+
+@pytest.mark.parametrize("name", ["easy21_qlearning.yaml", "easy21_mc.yaml"])
+def test_shipped_sweeps_are_valid_10x10_grids(name):
+    from distirl.actors.sweep import SweepConfig, check_trials, find_base, override_text
+    from distirl.config import build, load_yaml
+
+    path = REPO_ROOT / "configs" / "sweeps" / name
+    cfg = build(SweepConfig, load_yaml(path), source=str(path))
+    assert [len(v) for v in cfg.params.values()] == [10, 10]
+    check_trials(cfg, find_base(cfg.base, path), [override_text(k, v) for k, v in cfg.fixed.items()])
