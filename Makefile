@@ -26,5 +26,18 @@ test-fast: install
 bench: install
 	$(PY) -m distirl.bench.throughput
 
+# Peers at equal PPO settings: SB3 beside our venv (the `bench` extra); RLlib pins gymnasium 1.2.2,
+# so it gets a venv of its own.
+RLLIB_VENV ?= .venv-rllib
+$(RLLIB_VENV)/.installed:
+	test -x $(RLLIB_VENV)/bin/python || $(PYTHON) -m venv $(RLLIB_VENV)
+	$(RLLIB_VENV)/bin/pip install -q -U pip
+	$(RLLIB_VENV)/bin/pip install -q torch==2.13.0 "ray[rllib]==2.61.*" "gymnasium[mujoco]"
+	touch $@
+
+bench-peers: install $(RLLIB_VENV)/.installed
+	$(PY) -m pip install -q -e '.[test,bench]'
+	$(PY) -m distirl.bench.peers
+
 clean:
 	rm -rf runs .pytest_cache .hypothesis

@@ -58,6 +58,23 @@ class LearnerWorker:
             n += 1
         return n
 
+    def consume(self, seconds: float) -> dict[str, float]:
+        """Sampling-only mode: receive and decode for ``seconds``, count steps, keep nothing."""
+        steps = messages = 0
+        decode_s = 0.0
+        t0 = time.perf_counter()
+        while (now := time.perf_counter()) - t0 < seconds:
+            if not self.receiver.poll(int(1000 * (seconds - (now - t0))) + 1):
+                continue
+            d0 = time.perf_counter()
+            fragment = self.receiver.recv(0)
+            decode_s += time.perf_counter() - d0
+            if fragment is not None:
+                steps += fragment.num_steps
+                messages += 1
+        return {"steps": steps, "messages": messages, "recv_decode_s": decode_s,
+                "seconds": time.perf_counter() - t0}
+
     def counters(self) -> dict[str, Any]:
         """Transport and staleness counters."""
         dec = self.receiver.decoder

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 import distirl.envs  # noqa: F401  (registers the distirl/ ids)
+from distirl.envs.vector import VectorEnv
 
 
 @dataclass(frozen=True)
@@ -47,10 +48,9 @@ def make_env(config: EnvConfig, **extra: Any) -> gym.Env:
     return gym.make(config.id, **kwargs)
 
 
-def make_vector_env(config: EnvConfig) -> gym.vector.SyncVectorEnv:
-    """``config.num_envs`` copies stepped in this process; finished copies reset on the next step."""
-    return gym.vector.SyncVectorEnv([lambda: make_env(config) for _ in range(config.num_envs)],
-                                    autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+def make_vector_env(config: EnvConfig) -> VectorEnv:
+    """``config.num_envs`` copies stepped in this process, each reset in the step it ends."""
+    return VectorEnv(lambda: make_env(config), config.num_envs)
 
 
 def spaces_of(config: EnvConfig) -> tuple[gym.Space, gym.Space]:

@@ -104,14 +104,18 @@ class ActorCritic(nn.Module):
             self.log_std = nn.Parameter(torch.full((self.act_dim,), config.init_log_std),
                                         requires_grad=config.learn_log_std)
         self.obs_rms = RunningMeanStd((self.obs_dim,))
+        self._norm_cache: tuple[float, torch.Tensor, torch.Tensor] | None = None
 
     def normalize(self, obs: np.ndarray | torch.Tensor) -> torch.Tensor:
         """Observations standardised by the running statistics and clipped."""
         x = torch.as_tensor(obs, dtype=torch.float32)
         if not self.config.normalize_obs:
             return x
-        mean = torch.as_tensor(self.obs_rms.mean, dtype=torch.float32)
-        std = torch.as_tensor(np.sqrt(self.obs_rms.var + 1e-8), dtype=torch.float32)
+        if self._norm_cache is None or self._norm_cache[0] != self.obs_rms.count:
+            mean = torch.as_tensor(self.obs_rms.mean, dtype=torch.float32)
+            std = torch.as_tensor(np.sqrt(self.obs_rms.var + 1e-8), dtype=torch.float32)
+            self._norm_cache = (self.obs_rms.count, mean, std)
+        _, mean, std = self._norm_cache
         return torch.clamp((x - mean) / std, -self.config.obs_clip, self.config.obs_clip)
 
     def distribution(self, x: torch.Tensor) -> torch.distributions.Distribution:
@@ -162,3 +166,4 @@ class ActorCritic(nn.Module):
                 raise ValueError(f"parameter '{k}' has shape {tuple(weights[k].shape)}, expected {tuple(v.shape)}")
         self.load_state_dict({k: torch.tensor(np.asarray(weights[k])) for k in state})
         self.obs_rms.load({k: weights[f"obs_rms.{k}"] for k in ("mean", "var", "count")})
+        self._norm_cache = None

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from distirl.envs.make import EnvConfig, as_float32, make_vector_env, spaces_of
+from distirl.envs.make import EnvConfig, make_vector_env, spaces_of
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.types import Fragment
 
@@ -42,8 +42,7 @@ class Sampler:
         self.policy = ActorCritic(obs_space, act_space, policy)
         self.policy_version = 0
         self.envs = make_vector_env(env)
-        self.obs = as_float32(self.envs.reset(seed=seed)[0])
-        self.envs.action_space.seed(seed)
+        self.obs = self.envs.reset(seed=seed)
         self._ep_return = np.zeros(env.num_envs, np.float64)
         self._ep_length = np.zeros(env.num_envs, np.int64)
         self._low, self._high = (None, None) if self.policy.discrete else (act_space.low, act_space.high)
@@ -72,12 +71,7 @@ class Sampler:
                 raise FaultInjected(f"worker {self.actor_id}: injected failure at step {self.steps}")
             a, lp, v = self.policy.act(self.obs)
             env_a = a if self._low is None else np.clip(a, self._low, self._high)
-            next_obs, r, te, tr, info = self.envs.step(env_a)
-            next_obs = as_float32(next_obs)
-            true_next = next_obs.copy()
-            if "_final_obs" in info:
-                for i in np.flatnonzero(info["_final_obs"]):
-                    true_next[i] = info["final_obs"][i]
+            next_obs, r, te, tr, true_next = self.envs.step(env_a)
             obs_buf[t], next_buf[t], act_buf[t] = self.obs, true_next, a
             rew[t], term[t], trunc[t], logp[t], val[t] = r, te, tr, lp, v
             self._ep_return += r

@@ -120,9 +120,13 @@ class TrajectoryReceiver:
         self.decoder = FrameDecoder(config.max_message_bytes)
         self.bytes_received = 0
 
+    def poll(self, timeout_ms: int) -> bool:
+        """True when a message is waiting (within ``timeout_ms``)."""
+        return bool(self._sock.poll(timeout_ms))
+
     def recv(self, timeout_ms: int) -> Fragment | None:
         """The next valid fragment, or None when nothing valid arrived within ``timeout_ms``."""
-        if not self._sock.poll(timeout_ms):
+        if not self.poll(timeout_ms):
             return None
         frames = self._sock.recv_multipart(copy=False)
         self.bytes_received += sum(len(f.buffer) for f in frames)

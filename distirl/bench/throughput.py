@@ -1,0 +1,177 @@
+"""Sampling and training throughput on Hopper-v5: ``python -m distirl.bench.throughput``.
+
+Figures, each the median of ``--repeats`` runs, measured in one process so ratios are fair:
+(a) single-process loops with the PPO policy's inference (a plain one-env gymnasium loop, and our
+sampler stepping M copies with batched inference: the per-core limit);
+(b) sampling-only runs of the system with 1 and 2 Ray rollout workers pushing to a learner that
+only receives;
+(c) encode + send + receive + decode seconds per step, as a fraction of sampling time per step;
+(d) PPO end to end (sampling and updates) at the peers' settings.
+The last line printed is one JSON object with every figure.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from distirl.cli import resolve_config
+from distirl.envs.make import EnvConfig, make_env
+from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.rl.rollout import RolloutConfig, Sampler
+from distirl.transport.channel import TrajectoryReceiver, TrajectorySender
+
+CONFIG = "configs/bench_hopper_ppo.yaml"
+
+
+def plain_loop(env_id: str, seconds: float) -> float:
+    """Steps/s of one env stepped with per-step policy inference, as a plain gymnasium loop."""
+    env = make_env(EnvConfig(id=env_id, num_envs=1))
+    policy = ActorCritic(env.observation_space, env.action_space, PolicyConfig())
+    obs, _ = env.reset(seed=0)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        a, _, _ = policy.act(np.asarray(obs, np.float32)[None])
+        obs, _, term, trunc, _ = env.step(np.clip(a[0], -1, 1))
+        n += 1
+        if term or trunc:
+            obs, _ = env.reset()
+    env.close()
+    return n / (time.perf_counter() - t0)
+
+
+def sampler_loop(env: EnvConfig, rollout: RolloutConfig, seconds: float) -> float:
+    """Steps/s of our sampler (M copies, batched inference) in this process, no transport."""
+    s = Sampler(env=env, policy=PolicyConfig(), rollout=rollout, actor_id=0, seed=0)
+    s.sample()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        n += s.sample().num_steps
+    s.close()
+    return n / (time.perf_counter() - t0)
+
+
+def transport_cost(env: EnvConfig, rollout: RolloutConfig, repeats: int = 200) -> float:
+    """Seconds per env step to encode, send, receive and decode one fragment over loopback TCP."""
+    s = Sampler(env=env, policy=PolicyConfig(), rollout=rollout, actor_id=0, seed=0)
+    fragment = s.sample()
+    s.close()
+    rx = TrajectoryReceiver()
+    tx = TrajectorySender(rx.endpoint)
+    try:
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            tx.send(fragment)
+            got = rx.recv(5000)
+            assert got is not None
+        return (time.perf_counter() - t0) / (repeats * fragment.num_steps)
+    finally:
+        tx.close()
+        rx.close()
+
+
+def system_sampling(cfg: Any, workers: int, seconds: float) -> dict[str, float]:
+    """Sampling-only run: N Ray rollout workers (unthrottled) PUSH to a learner that only receives."""
+    import ray
+
+    from distirl.actors.learner_worker import LearnerWorker
+    from distirl.actors.ray_backend import ensure_ray
+    from distirl.actors.rollout_worker import RolloutWorker
+    from distirl.actors.runner import backend_kwargs
+
+    ensure_ray(None)
+    learner_kwargs, sampler_kwargs = backend_kwargs(cfg, workers)
+    learner = LearnerWorker.remote(learner_kwargs=learner_kwargs, transport=cfg.transport, multi_node=False)
+    endpoint = ray.get(learner.endpoint.remote())
+    actors = [RolloutWorker.options(num_cpus=min(1.0, 2 / workers)).remote(
+        transport=cfg.transport, endpoint=endpoint, fragments_per_version=0, **kw) for kw in sampler_kwargs]
+    weights = learner.get_weights.remote()
+    ray.get([a.set_weights.remote(weights) for a in actors])
+    runs = [a.run.remote() for a in actors]
+    ray.get(learner.consume.remote(3.0))  # warm-up: imports, env construction, first fragments
+    before = ray.get([a.stats.remote() for a in actors])
+    got = ray.get(learner.consume.remote(seconds))
+    after = ray.get([a.stats.remote() for a in actors])
+    for a in actors:
+        a.stop.remote()
+    ray.get(learner.consume.remote(1.0))
+    ray.wait(runs, num_returns=len(runs), timeout=10)
+    for a in actors + [learner]:
+        ray.kill(a)
+    sample_s = sum(b["sample_s"] - a["sample_s"] for a, b in zip(before, after))
+    send_s = sum(b["send_s"] - a["send_s"] for a, b in zip(before, after))
+    steps_sampled = sum(b["steps"] - a["steps"] for a, b in zip(before, after))
+    return {"steps_per_s": got["steps"] / got["seconds"],
+            "send_fraction": send_s / max(sample_s, 1e-9),
+            "recv_decode_s_per_step": got["recv_decode_s"] / max(got["steps"], 1),
+            "sample_s_per_step": sample_s / max(steps_sampled, 1)}
+
+
+def ppo_end_to_end(cfg: Any, workers: int, steps: int) -> float:
+    """Env steps/s of PPO training (sampling + updates) through the Ray backend, startup excluded."""
+    from distirl.actors.runner import make_backend
+
+    backend = make_backend(cfg, num_workers=workers, serial=False, address=None)
+    try:
+        backend.train_step()  # warm-up update, excluded
+        backend.broadcast()
+        first = last = None
+        t0 = time.perf_counter()
+        while True:
+            m = backend.train_step()
+            backend.broadcast()
+            first = first if first is not None else m["env_steps"] - m["batch_steps"]
+            last = m["env_steps"]
+            if last - first >= steps:
+                break
+        return (last - first) / (time.perf_counter() - t0)
+    finally:
+        backend.close()
+
+
+def median(xs: list[float]) -> float:
+    return float(statistics.median(xs))
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Run every figure ``--repeats`` times and print them as JSON on the last line."""
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--seconds", type=float, default=8.0, help="window of each sampling measurement")
+    p.add_argument("--ppo-steps", type=int, default=40960, help="steps timed per PPO end-to-end run")
+    p.add_argument("--skip-ppo", action="store_true")
+    args = p.parse_args(argv)
+    _, cfg = resolve_config(CONFIG)
+    runs: dict[str, list[float]] = {k: [] for k in (
+        "plain_loop", "sampler_1proc", "workers_1", "workers_2", "transport_fraction",
+        "wire_s_per_step", "send_fraction_w2", "ppo_workers_2")}
+    for _ in range(args.repeats):
+        runs["plain_loop"].append(plain_loop(cfg.env.id, args.seconds))
+        runs["sampler_1proc"].append(sampler_loop(cfg.env, cfg.rollout, args.seconds))
+        wire = transport_cost(cfg.env, cfg.rollout)
+        runs["wire_s_per_step"].append(wire)
+        for w in (1, 2):
+            r = system_sampling(cfg, w, args.seconds)
+            runs[f"workers_{w}"].append(r["steps_per_s"])
+            if w == 2:
+                runs["send_fraction_w2"].append(r["send_fraction"])
+                runs["transport_fraction"].append(wire / r["sample_s_per_step"])
+        if not args.skip_ppo:
+            runs["ppo_workers_2"].append(ppo_end_to_end(cfg, 2, args.ppo_steps))
+    out: dict[str, Any] = {k: median(v) for k, v in runs.items() if v}
+    out["ratio_workers2_vs_sampler_1proc"] = median(
+        [b / a for a, b in zip(runs["sampler_1proc"], runs["workers_2"])])
+    out["ratio_workers2_vs_plain_loop"] = median([b / a for a, b in zip(runs["plain_loop"], runs["workers_2"])])
+    out["ratio_workers2_vs_workers1"] = median([b / a for a, b in zip(runs["workers_1"], runs["workers_2"])])
+    out.update(env_id=cfg.env.id, num_envs=cfg.env.num_envs, fragment_length=cfg.rollout.fragment_length,
+               repeats=args.repeats, runs=runs)
+    print(json.dumps(out))
+    return out
+
+
+if __name__ == "__main__":
+    main()
