@@ -26,6 +26,7 @@ JOB_MODULES: dict[str, str] = {
     "irl_mmp": "distirl.jobs.irl",
     "irl_maxent": "distirl.jobs.irl",
     "irl_deep_maxent": "distirl.jobs.irl",
+    "mpc": "distirl.jobs.mpc",
 }
 
 

@@ -1,0 +1,210 @@
+"""``job: mpc``: learned-dynamics MPC (Nagabandi et al. 2018) with RS / SA / ABC / CEM, optionally on planner actors.
+
+Summary keys: ``optimizer``, ``eval_return_mean`` / ``_std`` (10 episodes), ``planning_ms_per_step``,
+``candidates_per_s``, ``model_one_step_mse`` and the H-step error on held-out episodes, ``env_steps``.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from distirl.config import ConfigError, RunConfig
+from distirl.jobs import Job, JobContext
+from distirl.planning.dynamics import DynamicsConfig, DynamicsModel, prediction_errors
+from distirl.planning.loop import MBRLConfig, ModelBasedRL, as_pairs
+from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig, check_action_bounds
+from distirl.planning.tasks import make_task
+
+
+@dataclass(frozen=True)
+class MPCEnvConfig:
+    """The controlled environment and the decision rate."""
+
+    id: str = "Pendulum-v1"
+    """Gymnasium id: Pendulum-v1 or a distirl/ Quanser id."""
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments for ``gymnasium.make``."""
+    action_repeat: int = 1
+    """Environment steps per decision (the action is held)."""
+    max_episode_steps: int = 0
+    """Override of the id's time limit; 0 keeps the registered one."""
+    action_low: tuple[float, ...] = ()
+    """Planner's lower action bounds; empty: the action space's."""
+    action_high: tuple[float, ...] = ()
+    """Planner's upper action bounds; empty: the action space's."""
+
+    def __post_init__(self) -> None:
+        import distirl.envs  # noqa: F401  (registers the distirl/ ids)
+        from distirl.envs.make import check_env_id
+
+        check_env_id(self.id)
+        if self.action_repeat < 1:
+            raise ValueError(f"env.action_repeat must be >= 1, got {self.action_repeat}")
+
+
+@dataclass(frozen=True)
+class PlannerActorsConfig:
+    """Where candidates are scored: this process, or K PlannerWorker actors."""
+
+    num_planners: int = 0
+    """PlannerWorker actors K; 0 scores in this process (the measured default, see bench/mpc.md)."""
+    mode: Literal["shard", "restarts"] = "shard"
+    """``shard``: each actor scores a slice of every population; ``restarts``: each runs the optimiser
+    on budget / K with its own seed and the best result wins."""
+    planner_cpus: float = 1.0
+    """CPUs reserved per actor."""
+
+
+@dataclass(frozen=True)
+class MPCJobConfig:
+    """``job: mpc``."""
+
+    job: str = "mpc"
+    """Job name."""
+    run: RunConfig = field(default_factory=RunConfig)
+    """Run folder, seed."""
+    env: MPCEnvConfig = field(default_factory=MPCEnvConfig)
+    """Environment and decision rate."""
+    model: DynamicsConfig = field(default_factory=DynamicsConfig)
+    """Dynamics model."""
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    """Optimiser and receding horizon."""
+    train: MBRLConfig = field(default_factory=MBRLConfig)
+    """Data aggregation schedule and evaluation."""
+    actors: PlannerActorsConfig = field(default_factory=PlannerActorsConfig)
+    """Planner actors."""
+    torch_threads: int = 1
+    """Torch intra-op threads in this process."""
+
+
+def make_env(cfg: MPCEnvConfig) -> gym.Env:
+    """The environment of ``cfg``."""
+    kwargs = dict(cfg.kwargs)
+    if cfg.max_episode_steps:
+        kwargs["max_episode_steps"] = cfg.max_episode_steps
+    return gym.make(cfg.id, **kwargs)
+
+
+def planner_bounds(cfg: MPCEnvConfig, space: gym.spaces.Box) -> tuple[np.ndarray, np.ndarray]:
+    """The planner's action bounds (config or action space), checked against the action space."""
+    dim = int(space.shape[0])
+    lo = np.asarray(cfg.action_low, np.float64) if cfg.action_low else space.low.astype(np.float64)
+    hi = np.asarray(cfg.action_high, np.float64) if cfg.action_high else space.high.astype(np.float64)
+    try:
+        lo, hi = check_action_bounds(lo, hi, dim)
+    except ValueError as exc:
+        raise ConfigError(f"env.action_low / env.action_high: {exc}") from None
+    out = np.flatnonzero((lo < space.low - 1e-9) | (hi > space.high + 1e-9))
+    if out.size:
+        i = int(out[0])
+        raise ConfigError(f"env.action_low / env.action_high: index {i} [{lo[i]}, {hi[i]}] leaves the action "
+                          f"space [{space.low[i]}, {space.high[i]}]")
+    return lo, hi
+
+
+def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
+    """Algorithm 1, then evaluation of the final controller; returns the summary keys."""
+    torch.set_num_threads(cfg.torch_threads)
+    env = make_env(cfg.env)
+    if not isinstance(env.action_space, gym.spaces.Box):
+        raise ConfigError(f"env.id: {cfg.env.id} has a non-continuous action space")
+    lo, hi = planner_bounds(cfg.env, env.action_space)
+    try:
+        task = make_task(env)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    obs_dim, act_dim = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+    model = DynamicsModel(state_dim=obs_dim, action_dim=act_dim, config=cfg.model, seed=cfg.run.seed)
+    pool = None
+    if cfg.actors.num_planners > 0:
+        from distirl.actors.planner import PlannerPool
+
+        pool = PlannerPool(num_planners=cfg.actors.num_planners, mode=cfg.actors.mode, env=cfg.env.id,
+                           env_kwargs=cfg.env.kwargs, model_config=cfg.model, planner=cfg.planner, lower=lo,
+                           upper=hi, state_dim=obs_dim, action_dim=act_dim, seed=cfg.run.seed,
+                           cpus=cfg.actors.planner_cpus, address=ctx.address)
+        planner = pool
+    else:
+        planner = LocalPlanner(model=model, task=task, config=cfg.planner, lower=lo, upper=hi)
+    controller = MPCController(planner=planner, config=cfg.planner, seed=cfg.run.seed)
+    on_trained = (lambda m: pool.set_weights(m.get_weights(), m.version)) if pool is not None else None
+    mbrl = ModelBasedRL(env=env, model=model, controller=controller, config=cfg.train,
+                        action_repeat=cfg.env.action_repeat, seed=cfg.run.seed, on_trained=on_trained)
+    h_err = cfg.train.error_horizon or cfg.planner.horizon
+    t_start = time.perf_counter()
+    try:
+        row = mbrl.collect_random()
+        folder.log(mbrl.env_steps, row)
+        for it in range(cfg.train.iterations):
+            n_plans = len(controller.plan_ms)
+            row = mbrl.iteration()
+            row["iteration"] = it + 1
+            row["plan_ms"] = float(np.mean(controller.plan_ms[n_plans:])) if len(controller.plan_ms) > n_plans else 0.0
+            if mbrl.heldout:
+                row.update(prediction_errors(model, as_pairs(mbrl.heldout), h_err))
+            folder.log(mbrl.env_steps, row)
+        if cfg.train.iterations == 0:
+            mbrl.train_model()
+        plans_before, evals_before = len(controller.plan_ms), controller.evaluations
+        decisions_before = sum(len(e.actions) for e in mbrl.data.episodes)
+        t_eval = time.perf_counter()
+        episodes = mbrl.evaluate(base_seed=10_000_000 + 1000 * cfg.run.seed)
+        eval_s = time.perf_counter() - t_eval
+    finally:
+        if pool is not None:
+            pool.close()
+    returns = np.array([e.ret for e in episodes])
+    decisions = sum(int(e.actions.shape[0]) for e in episodes)
+    plan_ms = np.array(controller.plan_ms[plans_before:])
+    evals = controller.evaluations - evals_before
+    err_heldout = prediction_errors(model, as_pairs(mbrl.heldout), h_err) if mbrl.heldout else {}
+    err_eval = prediction_errors(model, as_pairs(episodes), h_err)
+    folder.log(mbrl.env_steps, {"eval_return_mean": float(returns.mean()), "eval_return_std": float(returns.std())})
+    if len(folder.rows) > 2:
+        folder.plot(["mpc_return"], x="env_steps", filename="learning_curve.png",
+                    title=f"MPC ({cfg.planner.optimizer}) on {cfg.env.id}")
+    summary: dict[str, Any] = {
+        "env_id": cfg.env.id,
+        "optimizer": cfg.planner.optimizer,
+        "eval_return_mean": float(returns.mean()),
+        "eval_return_std": float(returns.std()),
+        "eval_returns": [float(r) for r in returns],
+        "eval_terminated": int(sum(e.terminated for e in episodes)),
+        "env_steps": int(mbrl.env_steps),
+        "eval_env_steps": int(sum(e.env_steps for e in episodes)),
+        "planning_ms_per_step": float(plan_ms.sum() / max(decisions, 1)),
+        "planning_ms_per_plan_median": float(np.median(plan_ms)) if plan_ms.size else 0.0,
+        "candidates_per_s": float(evals / max(plan_ms.sum() / 1e3, 1e-9)),
+        "evaluations_per_plan": float(evals / max(plan_ms.size, 1)),
+        "eval_wall_s": float(eval_s),
+        "train_wall_s": float(t_eval - t_start),
+        "model_one_step_mse": err_heldout.get("one_step_mse", err_eval["one_step_mse"]),
+        "model_error_heldout_random": err_heldout,
+        "model_error_eval_episodes": err_eval,
+        "error_horizon": h_err,
+        "train_transitions": len(mbrl.data),
+        "decisions_before_eval": decisions_before,
+        "planner_actors": cfg.actors.num_planners,
+    }
+    if cfg.env.id.startswith("distirl/CartpoleSwing"):
+        summary["cartpole_held_upright_episodes"] = cartpole_held(episodes, cfg.env.action_repeat)
+    return summary
+
+
+def cartpole_held(episodes: list, action_repeat: int, tol: float = 0.2) -> int:
+    """Episodes whose pole stays within ``tol`` rad of upright at every decision of their second half."""
+    held = 0
+    for e in episodes:
+        th = np.arctan2(e.obs[:, 1], e.obs[:, 2])            # obs = (x, sin th, cos th, x_dot, th_dot)
+        second = th[len(th) // 2:]
+        if not e.terminated and second.size and np.all(np.pi - np.abs(second) < tol):
+            held += 1
+    return held
+
+
+JOBS = {"mpc": Job(config_cls=MPCJobConfig, run=run_mpc)}

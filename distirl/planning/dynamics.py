@@ -1,0 +1,211 @@
+"""Learned dynamics: an (ensemble of) MLP(s) on normalised (state, action) predicting the normalised state change.
+
+Nagabandi et al. 2018 ("Neural Network Dynamics for Model-Based Deep RL with Model-Free Fine-Tuning", Eqn. 1):
+``s_{t+1} = s_t + f_theta(s_t, a_t)``, trained by minibatch MSE on normalised targets
+``(s_{t+1} - s_t - mu_delta) / sigma_delta``. With ``ensemble > 1`` (PETS, Chua et al. 2018) K members are
+trained on bootstrap resamples; the prediction is their mean and their spread is available to the cost.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class DynamicsConfig:
+    """Network, optimiser and training schedule of the dynamics model."""
+
+    hidden: int = 500
+    """Units per hidden layer (the seed: 500-512)."""
+    layers: int = 2
+    """Hidden layers."""
+    ensemble: int = 1
+    """Ensemble members K (1: a single model)."""
+    lr: float = 1e-3
+    """Adam learning rate (the seed: 1e-3)."""
+    batch_size: int = 512
+    """Minibatch size (the seed: 512)."""
+    epochs: int = 30
+    """Passes over the aggregated data per training call."""
+    weight_decay: float = 0.0
+    """Adam weight decay."""
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "layers", "ensemble", "batch_size", "epochs"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"model.{name} must be >= 1, got {getattr(self, name)}")
+        if self.lr <= 0:
+            raise ValueError(f"model.lr must be > 0, got {self.lr}")
+
+
+@dataclass(frozen=True)
+class Normaliser:
+    """Per-dimension mean and std (std floored at 1e-6)."""
+
+    mean: np.ndarray
+    """(D,) mean."""
+    std: np.ndarray
+    """(D,) standard deviation."""
+
+    @classmethod
+    def fit(cls, x: np.ndarray) -> "Normaliser":
+        """Statistics of the rows of ``x`` (N, D)."""
+        return cls(mean=x.mean(axis=0), std=np.maximum(x.std(axis=0), 1e-6))
+
+
+class EnsembleMLP(nn.Module):
+    """K independent MLPs evaluated together with batched matrix products: ``(K, N, in) -> (K, N, out)``."""
+
+    def __init__(self, *, k: int, n_in: int, n_out: int, hidden: int, layers: int) -> None:
+        super().__init__()
+        sizes = [n_in] + [hidden] * layers + [n_out]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for a, b in zip(sizes[:-1], sizes[1:]):
+            w = torch.empty(k, a, b)
+            for i in range(k):
+                nn.init.kaiming_uniform_(w[i].T, a=5 ** 0.5)   # nn.Linear's default initialisation
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(torch.zeros(k, 1, b)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        n = len(self.weights)
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b, x, w)
+            if i < n - 1:
+                x = torch.relu(x)
+        return x
+
+
+class DynamicsModel:
+    """``s' = s + delta``, ``delta`` from K MLPs on normalised ``(s, a)``; numpy in, numpy out (float32)."""
+
+    def __init__(self, *, state_dim: int, action_dim: int, config: DynamicsConfig, seed: int = 0) -> None:
+        torch.manual_seed(seed)
+        self.config = config
+        self.state_dim, self.action_dim = state_dim, action_dim
+        self.net = EnsembleMLP(k=config.ensemble, n_in=state_dim + action_dim, n_out=state_dim,
+                               hidden=config.hidden, layers=config.layers)
+        self.rng = np.random.default_rng(seed)
+        self.in_norm: Normaliser | None = None
+        self.out_norm: Normaliser | None = None
+        self.version = 0
+        self._stats: dict[str, torch.Tensor] = {}
+
+    # ----- training -----------------------------------------------------------------------------
+    def train(self, s: np.ndarray, a: np.ndarray, s_next: np.ndarray, epochs: int | None = None) -> float:
+        """Refit the normalisers and train for ``epochs`` (default ``config.epochs``) by minibatch MSE
+        on the normalised state change; returns the last epoch's mean training loss."""
+        s, a, s_next = (np.asarray(v, np.float32) for v in (s, a, s_next))
+        if not (s.shape[0] == a.shape[0] == s_next.shape[0]):
+            raise ValueError(f"train: states {s.shape}, actions {a.shape}, next states {s_next.shape} differ in N")
+        x = np.concatenate([s, a], axis=1)
+        d = s_next - s
+        self.in_norm, self.out_norm = Normaliser.fit(x), Normaliser.fit(d)
+        self._cache_stats()
+        xt = torch.from_numpy((x - self.in_norm.mean) / self.in_norm.std).float()
+        yt = torch.from_numpy((d - self.out_norm.mean) / self.out_norm.std).float()
+        cfg, k, n = self.config, self.config.ensemble, x.shape[0]
+        opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        # each member sees its own bootstrap resample (a plain permutation for a single model)
+        boot = [np.arange(n)] if k == 1 else [self.rng.integers(0, n, n) for _ in range(k)]
+        loss_sum = 0.0
+        for _ in range(cfg.epochs if epochs is None else epochs):
+            perms = np.stack([b[self.rng.permutation(n)] for b in boot])    # (K, N)
+            loss_sum, batches = 0.0, 0
+            for lo in range(0, n, cfg.batch_size):
+                idx = torch.from_numpy(perms[:, lo:lo + cfg.batch_size])
+                loss = ((self.net(xt[idx]) - yt[idx]) ** 2).mean()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                loss_sum += float(loss.detach())
+                batches += 1
+            loss_sum /= max(batches, 1)
+        self.version += 1
+        return loss_sum
+
+    def _cache_stats(self) -> None:
+        self._stats = {name: torch.from_numpy(np.asarray(v, np.float32))
+                       for name, v in (("in_mean", self.in_norm.mean), ("in_std", self.in_norm.std),
+                                       ("out_mean", self.out_norm.mean), ("out_std", self.out_norm.std))}
+
+    # ----- prediction ---------------------------------------------------------------------------
+    @torch.no_grad()
+    def step_torch(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean next state ``(N, D)`` and ensemble std of it ``(N, D)`` (zeros for K = 1)."""
+        if self.in_norm is None:
+            raise RuntimeError("the dynamics model has not been trained yet")
+        st = self._stats
+        x = (torch.cat([s, a], dim=1) - st["in_mean"]) / st["in_std"]
+        k = self.config.ensemble
+        d = self.net(x.unsqueeze(0).expand(k, -1, -1)) * st["out_std"] + st["out_mean"]   # (K, N, D)
+        spread = d.std(dim=0, unbiased=False) if k > 1 else torch.zeros_like(s)
+        return s + d.mean(dim=0), spread
+
+    def predict(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Next-state batch ``(N, D)`` of state and action batches."""
+        out, _ = self.step_torch(torch.as_tensor(np.asarray(s, np.float32)), torch.as_tensor(np.asarray(a, np.float32)))
+        return out.numpy()
+
+    def rollout(self, s0: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Open-loop prediction: states ``(P, H + 1, D)`` from ``s0`` (D,) or (P, D) under ``actions`` (P, H, A),
+        and the ensemble spread per step ``(P, H)`` (mean over dimensions)."""
+        p, h, _ = actions.shape
+        s = torch.as_tensor(np.broadcast_to(np.asarray(s0, np.float32), (p, self.state_dim)).copy())
+        a = torch.as_tensor(np.asarray(actions, np.float32))
+        out = [s]
+        spread = torch.zeros(p, h)
+        for t in range(h):
+            s, sd = self.step_torch(s, a[:, t])
+            spread[:, t] = sd.mean(dim=1)
+            out.append(s)
+        return torch.stack(out, dim=1).numpy(), spread.numpy()
+
+    # ----- weights ------------------------------------------------------------------------------
+    def get_weights(self) -> dict[str, np.ndarray]:
+        """Network parameters and normaliser statistics as numpy arrays (for planner actors)."""
+        w = {k: v.detach().numpy().copy() for k, v in self.net.state_dict().items()}
+        for name, norm in (("in", self.in_norm), ("out", self.out_norm)):
+            if norm is not None:
+                w[f"{name}_mean"], w[f"{name}_std"] = norm.mean, norm.std
+        return w
+
+    def set_weights(self, weights: dict[str, np.ndarray], version: int) -> None:
+        """Adopt weights from :meth:`get_weights` as ``version``."""
+        net = {k: torch.as_tensor(v) for k, v in weights.items() if k.startswith(("weights", "biases"))}
+        self.net.load_state_dict(net)
+        self.in_norm = Normaliser(weights["in_mean"], weights["in_std"])
+        self.out_norm = Normaliser(weights["out_mean"], weights["out_std"])
+        self._cache_stats()
+        self.version = version
+
+
+def prediction_errors(model: DynamicsModel, episodes: list[tuple[np.ndarray, np.ndarray]], horizon: int
+                      ) -> dict[str, float]:
+    """One-step and ``horizon``-step open-loop mean squared error of predicted states on held-out episodes.
+
+    ``episodes`` holds ``(states (T + 1, D), actions (T, A))``. The H-step error averages, over every start
+    t with ``t + H <= T``, the squared error of the state predicted H steps ahead from the true ``s_t``.
+    Also returns both errors divided by the per-dimension variance of the states (``*_nmse``).
+    """
+    one, multi, states = [], [], []
+    for s, a in episodes:
+        t_len = a.shape[0]
+        states.append(s)
+        one.append(((model.predict(s[:-1], a) - s[1:]) ** 2))
+        if t_len >= horizon:
+            starts = np.arange(t_len - horizon + 1)
+            acts = np.stack([a[t:t + horizon] for t in starts])
+            pred, _ = model.rollout(s[starts], acts) if len(starts) else (None, None)
+            multi.append((pred[:, -1] - s[starts + horizon]) ** 2)
+    var = np.maximum(np.concatenate(states).var(axis=0), 1e-12)
+    one_e = np.concatenate(one)
+    out = {"one_step_mse": float(one_e.mean()), "one_step_nmse": float((one_e / var).mean())}
+    if multi:
+        m = np.concatenate(multi)
+        out.update({f"h{horizon}_mse": float(m.mean()), f"h{horizon}_nmse": float((m / var).mean())})
+    return out

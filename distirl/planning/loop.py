@@ -1,0 +1,182 @@
+"""Model-based RL data aggregation (Nagabandi et al. 2018, Algorithm 1; the seed's Algorithm 1):
+random-action rollouts D_RAND, then repeatedly train f_theta on D_RAND + D_RL and add the MPC
+controller's own rollouts to D_RL. Serial, in-process collection.
+
+A decision step holds one action for ``action_repeat`` environment steps; the model learns those
+coarse transitions (the control-rate reduction keeps horizons in seconds affordable at 250-500 Hz).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode at the decision rate."""
+
+    obs: np.ndarray
+    """(T + 1, D) float32: observations at each decision (and the last one)."""
+    actions: np.ndarray
+    """(T, A) float32: the actions held over each decision step."""
+    ret: float
+    """Undiscounted return over all environment steps."""
+    env_steps: int
+    """Environment steps taken."""
+    terminated: bool
+    """Ended by the environment's termination (not the time limit)."""
+
+    def __post_init__(self) -> None:
+        if self.obs.ndim != 2 or self.actions.ndim != 2 or self.obs.shape[0] != self.actions.shape[0] + 1:
+            raise ValueError(f"episode: obs {self.obs.shape} must have one row more than actions {self.actions.shape}")
+
+
+ActFn = Callable[[np.ndarray], np.ndarray]
+
+
+def run_episode(env: gym.Env, act: ActFn, *, seed: int, action_repeat: int = 1) -> Episode:
+    """Run one episode; each decision's action is held ``action_repeat`` env steps. A decision step cut short
+    by the episode's end is not recorded as a transition (its return still counts)."""
+    obs, _ = env.reset(seed=seed)
+    obs_list, act_list = [np.asarray(obs, np.float32)], []
+    ret, steps, terminated, done = 0.0, 0, False, False
+    while not done:
+        a = np.asarray(act(obs_list[-1]), np.float32)
+        for i in range(action_repeat):
+            obs, r, te, tr, _ = env.step(a)
+            ret += float(r)
+            steps += 1
+            done = bool(te or tr)
+            terminated = bool(te)
+            if done:
+                break
+        if i == action_repeat - 1 or terminated:
+            obs_list.append(np.asarray(obs, np.float32))
+            act_list.append(a)
+    acts = np.stack(act_list) if act_list else np.zeros((0, env.action_space.shape[0]), np.float32)
+    return Episode(obs=np.stack(obs_list), actions=acts, ret=ret, env_steps=steps, terminated=terminated)
+
+
+def uniform_policy(low: np.ndarray, high: np.ndarray, rng: np.random.Generator) -> ActFn:
+    """Actions drawn uniformly in ``[low, high]`` (D_RAND)."""
+    return lambda obs: rng.uniform(low, high).astype(np.float32)
+
+
+class TransitionData:
+    """The aggregated dataset ``D_RAND + D_RL`` of decision-step transitions."""
+
+    def __init__(self) -> None:
+        self.episodes: list[Episode] = []
+
+    def add(self, episode: Episode) -> None:
+        """Append an episode's transitions."""
+        self.episodes.append(episode)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(s (N, D), a (N, A), s' (N, D))``."""
+        eps = [e for e in self.episodes if e.actions.shape[0]]
+        s = np.concatenate([e.obs[:-1] for e in eps])
+        a = np.concatenate([e.actions for e in eps])
+        s2 = np.concatenate([e.obs[1:] for e in eps])
+        return s, a, s2
+
+    def __len__(self) -> int:
+        return int(sum(e.actions.shape[0] for e in self.episodes))
+
+
+@dataclass(frozen=True)
+class MBRLConfig:
+    """Algorithm 1's schedule: random data, aggregation iterations, evaluation."""
+
+    random_episodes: int = 5
+    """Episodes of uniform random actions in D_RAND."""
+    iterations: int = 5
+    """Aggregation iterations (train the model, then run the controller)."""
+    episodes_per_iter: int = 1
+    """Controller episodes added to D_RL per iteration."""
+    eval_episodes: int = 10
+    """Episodes of the final controller for the reported return (not added to the data)."""
+    heldout_episodes: int = 2
+    """Random-action episodes kept out of training for the prediction-error report."""
+    error_horizon: int = 0
+    """H of the H-step prediction error; 0 uses the planning horizon."""
+
+    def __post_init__(self) -> None:
+        for name in ("random_episodes", "eval_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"train.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("iterations", "episodes_per_iter", "heldout_episodes", "error_horizon"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"train.{name} must be >= 0, got {getattr(self, name)}")
+
+
+def as_pairs(episodes: list[Episode]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(states, actions)`` pairs for :func:`~distirl.planning.dynamics.prediction_errors`."""
+    return [(e.obs, e.actions) for e in episodes if e.actions.shape[0]]
+
+
+class ModelBasedRL:
+    """Algorithm 1 as a plain object: :meth:`collect_random`, then :meth:`iteration` repeatedly, then
+    :meth:`evaluate`. ``controller`` acts with the current model (the caller refreshes planner actors in
+    ``on_trained``)."""
+
+    def __init__(self, *, env: gym.Env, model, controller, config: MBRLConfig, action_repeat: int, seed: int,
+                 on_trained: Callable[[object], None] | None = None) -> None:
+        self.env, self.model, self.controller, self.config = env, model, controller, config
+        self.action_repeat, self.seed = action_repeat, seed
+        self.on_trained = on_trained
+        self.data = TransitionData()
+        self.heldout: list[Episode] = []
+        self.env_steps = 0
+        self.rng = np.random.default_rng(seed)
+        self._episode_seed = seed * 100_003
+
+    def _seed(self) -> int:
+        self._episode_seed += 1
+        return self._episode_seed
+
+    def collect_random(self) -> dict[str, float]:
+        """D_RAND (and the held-out random episodes, which are not trained on)."""
+        space = self.env.action_space
+        pol = uniform_policy(space.low, space.high, self.rng)
+        rets = []
+        for i in range(self.config.random_episodes + self.config.heldout_episodes):
+            ep = run_episode(self.env, pol, seed=self._seed(), action_repeat=self.action_repeat)
+            if i < self.config.random_episodes:
+                self.data.add(ep)
+                self.env_steps += ep.env_steps
+                rets.append(ep.ret)
+            else:
+                self.heldout.append(ep)
+        return {"random_return": float(np.mean(rets)), "env_steps": self.env_steps}
+
+    def train_model(self) -> float:
+        """Fit the model on D_RAND + D_RL; returns the final training loss."""
+        loss = self.model.train(*self.data.arrays())
+        if self.on_trained is not None:
+            self.on_trained(self.model)
+        return loss
+
+    def run_controller(self, seed: int) -> Episode:
+        """One episode of the MPC controller."""
+        self.controller.reset()
+        return run_episode(self.env, self.controller.act, seed=seed, action_repeat=self.action_repeat)
+
+    def iteration(self) -> dict[str, float]:
+        """Train, then add ``episodes_per_iter`` controller episodes to D_RL."""
+        loss = self.train_model()
+        rets = []
+        for _ in range(self.config.episodes_per_iter):
+            ep = self.run_controller(self._seed())
+            self.data.add(ep)
+            self.env_steps += ep.env_steps
+            rets.append(ep.ret)
+        return {"train_loss": loss, "mpc_return": float(np.mean(rets)) if rets else float("nan"),
+                "env_steps": self.env_steps, "transitions": len(self.data)}
+
+    def evaluate(self, base_seed: int) -> list[Episode]:
+        """``eval_episodes`` controller episodes with the current model (seeds ``base_seed + i``)."""
+        return [self.run_controller(base_seed + i) for i in range(self.config.eval_episodes)]

@@ -1,0 +1,158 @@
+"""Model predictive control: the cost of candidate sequences on the learned model, a planner, and the
+receding-horizon controller (replan every k steps, warm start from the shifted previous plan).
+
+Nagabandi et al. 2018, Eqn. 3: ``A_t = argmin_A sum_{t'} -r(s_t', a_t')`` over sequences of length H rolled
+out through ``f_theta``; the first action (here: the first ``replan_every``) is executed.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+import torch
+
+from distirl.planning.dynamics import DynamicsModel
+from distirl.planning.optimizers import (ABCConfig, CEMConfig, OptimizerConfig, OptResult, SAConfig,
+                                         make_optimizer, shift_plan)
+from distirl.planning.tasks import PlanningTask
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Optimiser choice and the receding-horizon settings."""
+
+    optimizer: Literal["rs", "sa", "abc", "cem"] = "cem"
+    """Optimiser of action sequences (``--set planner.optimizer=rs|sa|abc|cem``)."""
+    horizon: int = 20
+    """Planning horizon H in decision steps."""
+    budget: int = 1000
+    """Candidate sequences scored per plan (keep equal when comparing optimisers)."""
+    population: int = 100
+    """Candidates per cost call (RS chunk, SA chains, ABC food sources, CEM samples)."""
+    replan_every: int = 1
+    """Execute this many actions of a plan before replanning (k)."""
+    warm_start: bool = True
+    """Start each plan from the previous one shifted by ``replan_every`` steps."""
+    gamma: float = 1.0
+    """Discount of predicted rewards inside the horizon."""
+    terminal_penalty: float = 0.0
+    """Cost added once when a predicted trajectory hits the task's termination test (rewards after it are 0)."""
+    uncertainty_penalty: float = 0.0
+    """Cost per unit of ensemble spread (mean std of the predicted state) summed over the horizon."""
+    sa: SAConfig = field(default_factory=SAConfig)
+    """Simulated annealing parameters."""
+    abc: ABCConfig = field(default_factory=ABCConfig)
+    """Artificial bee colony parameters."""
+    cem: CEMConfig = field(default_factory=CEMConfig)
+    """CEM parameters."""
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1:
+            raise ValueError(f"planner.horizon must be >= 1, got {self.horizon}")
+        if self.population < 1:
+            raise ValueError(f"planner.population must be >= 1, got {self.population}")
+        if not 1 <= self.replan_every <= self.horizon:
+            raise ValueError(f"planner.replan_every must be in [1, horizon={self.horizon}], got {self.replan_every}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"planner.gamma must be in (0, 1], got {self.gamma}")
+        self.optimizer_config()     # budget/population checks with the planner's key names
+
+    def optimizer_config(self, budget: int | None = None) -> OptimizerConfig:
+        """The optimiser's own config (``budget`` overrides, e.g. a restart's share)."""
+        return OptimizerConfig(name=self.optimizer, budget=self.budget if budget is None else budget,
+                               population=self.population, sa=self.sa, abc=self.abc, cem=self.cem)
+
+
+def sequence_cost(model: DynamicsModel, task: PlanningTask, obs0: np.ndarray, actions: np.ndarray,
+                  config: PlannerConfig) -> np.ndarray:
+    """Cost ``(P,)`` of action sequences ``(P, H, A)`` from ``obs0``: ``-sum_t gamma^t r_t`` on the model's
+    prediction, rewards counted while no predicted state has terminated, plus the configured penalties."""
+    p, h, _ = actions.shape
+    s = torch.as_tensor(np.broadcast_to(np.asarray(obs0, np.float32), (p, model.state_dim)).copy())
+    a_t = torch.as_tensor(np.asarray(actions, np.float32))
+    alive = np.ones(p, bool)
+    cost = np.zeros(p, np.float64)
+    s_np = s.numpy()
+    for t in range(h):
+        s_next, spread = model.step_torch(s, a_t[:, t])
+        n_np = s_next.numpy()
+        r = task.reward(s_np.astype(np.float64), actions[:, t].astype(np.float64), n_np.astype(np.float64))
+        cost -= (config.gamma ** t) * np.where(alive, r, 0.0)
+        if config.uncertainty_penalty:
+            cost += config.uncertainty_penalty * np.where(alive, spread.mean(dim=1).numpy(), 0.0)
+        if task.done is not None:
+            died = alive & task.done(n_np.astype(np.float64))
+            cost += config.terminal_penalty * died
+            alive &= ~died
+        s, s_np = s_next, n_np
+    return cost
+
+
+class Planner(Protocol):
+    """Finds an action sequence from an observation: local, or spread over planner actors."""
+
+    def plan(self, obs: np.ndarray, init: np.ndarray | None, rng: np.random.Generator) -> OptResult: ...
+
+
+class LocalPlanner:
+    """Optimiser and model in this process; the whole population is scored in one batch per horizon step."""
+
+    def __init__(self, *, model: DynamicsModel, task: PlanningTask, config: PlannerConfig, lower: np.ndarray,
+                 upper: np.ndarray) -> None:
+        self.model, self.task, self.config = model, task, config
+        self.lower = np.broadcast_to(lower, (config.horizon, len(lower))).copy()
+        self.upper = np.broadcast_to(upper, (config.horizon, len(upper))).copy()
+        self.optimizer = make_optimizer(config.optimizer_config())
+
+    def plan(self, obs: np.ndarray, init: np.ndarray | None, rng: np.random.Generator) -> OptResult:
+        """Best sequence from ``obs`` within the budget."""
+        def cost(x: np.ndarray) -> np.ndarray:
+            return sequence_cost(self.model, self.task, obs, x, self.config)
+
+        return self.optimizer.optimize(cost, self.lower, self.upper, rng, init)
+
+
+def check_action_bounds(lower: np.ndarray, upper: np.ndarray, action_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """Finite ``(A,)`` bounds matching the action space; a ValueError names the problem."""
+    lo, hi = np.asarray(lower, np.float64).reshape(-1), np.asarray(upper, np.float64).reshape(-1)
+    if lo.shape != (action_dim,) or hi.shape != (action_dim,):
+        raise ValueError(f"planner bounds have shapes {lo.shape}, {hi.shape}; the action space has {action_dim} dims")
+    bad = np.flatnonzero(~(np.isfinite(lo) & np.isfinite(hi) & (lo < hi)))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"planner bounds: need finite lower < upper, index {i} has [{lo[i]}, {hi[i]}]")
+    return lo, hi
+
+
+class MPCController:
+    """Receding horizon: replan every ``replan_every`` decisions, warm-started by the shifted previous plan."""
+
+    def __init__(self, *, planner: Planner, config: PlannerConfig, seed: int = 0) -> None:
+        self.planner, self.config = planner, config
+        self.rng = np.random.default_rng(seed)
+        self.plan_ms: list[float] = []
+        self.evaluations = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the current plan (episode start)."""
+        self._plan: np.ndarray | None = None
+        self._index = 0
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The action for ``obs`` (A,), replanning when the current plan's k actions are spent."""
+        k = self.config.replan_every
+        if self._plan is None or self._index >= k:
+            init = None
+            if self._plan is not None and self.config.warm_start:
+                init = shift_plan(self._plan, self._index)
+            t0 = time.perf_counter()
+            res = self.planner.plan(np.asarray(obs, np.float32), init, self.rng)
+            self.plan_ms.append(1e3 * (time.perf_counter() - t0))
+            self.evaluations += res.evaluations
+            self._plan, self._index = res.best, 0
+        a = self._plan[self._index]
+        self._index += 1
+        return a.astype(np.float32)
