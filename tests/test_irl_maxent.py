@@ -82,19 +82,19 @@ def test_finite_pass_equals_path_enumeration_on_deterministic_mdp():
 def test_log_space_backward_pass_does_not_overflow():
     mdp = gridworld(GridworldSpec(size=4, slip=0.3))
     r = np.full(mdp.n_states, 50.0)
-    log_pi, V = soft_value_iteration_finite(mdp, r, 1000)
-    assert np.all(np.isfinite(V)) and np.all(np.isfinite(log_pi))
+    pi, V = soft_value_iteration_finite(mdp, r, 1000)
+    assert np.all(np.isfinite(V)) and np.allclose(pi, 0.25)
     assert V[0] == pytest.approx(1000 * 50 + 1000 * math.log(4), rel=1e-9)  # uniform soft choice
 
 
 def test_discounted_svf_is_the_fixed_point_of_its_recursion():
     mdp = random_mdp(S=8, A=3)
     r = np.random.default_rng(4).normal(size=8)
-    log_pi, V = soft_value_iteration_discounted(mdp, r)
+    pi, V = soft_value_iteration_discounted(mdp, r)
     Q = r[:, None] + mdp.discount * np.einsum("sak,k->sa", mdp.P, V)
     assert np.allclose(V, np.log(np.exp(Q).sum(axis=1)), atol=1e-10)
-    D = expected_svf_discounted(mdp, log_pi)
-    pi = np.exp(log_pi)
+    assert np.allclose(pi, np.exp(Q - V[:, None]), atol=1e-12)
+    D = expected_svf_discounted(mdp, pi)
     D_loop = np.zeros(8)
     d = mdp.p0.copy()
     for t in range(400):

@@ -88,13 +88,13 @@ def _make_env(seed: int | None = None):
 
 
 def sample_cell_transitions(cells: Sequence[int], samples_per_cell: int, seed: int) -> np.ndarray:
-    """Counts ``C[i, a, s']`` from stepping the real env from uniform points of ``cells[i]``."""
+    """Counts ``C[i, a, s']`` from stepping the real env from uniform points of ``cells[i]``; seeded per cell."""
     env = _make_env(seed)
     raw = env.unwrapped
-    rng = np.random.default_rng(seed)
     dp, dv = cell_width()
     counts = np.zeros((len(cells), N_ACTIONS, N_STATES))
     for i, s in enumerate(cells):
+        rng = np.random.default_rng([seed, int(s)])  # per-cell stream: any split of cells agrees
         p_lo, v_lo = POS_LOW + (s % N_BINS) * dp, VEL_LOW + (s // N_BINS) * dv
         for a in range(N_ACTIONS):
             for _ in range(samples_per_cell):

@@ -26,33 +26,56 @@ def logsumexp(x: np.ndarray, axis: int) -> np.ndarray:
     return np.squeeze(m, axis=axis) + np.log(np.sum(np.exp(x - m), axis=axis))
 
 
+def _action_major(mdp: TabularMDP) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """``P`` as CSR (A * S, S) with row ``a * S + s``, and its transpose (built once per MDP).
+
+    Action-major rows make the reductions over actions contiguous, which is what makes them fast.
+    """
+    if "P_am" not in mdp._cache:
+        S, A = mdp.n_states, mdp.n_actions
+        P_am = sp.csr_matrix(mdp.P.transpose(1, 0, 2).reshape(A * S, S))
+        mdp._cache["P_am"] = (P_am, P_am.T.tocsr())
+    return mdp._cache["P_am"]
+
+
 def soft_value_iteration_finite(mdp: TabularMDP, r: np.ndarray, T: int) -> tuple[np.ndarray, np.ndarray]:
-    """Backward pass over T steps: returns (log_pi (T, S, A), V_0 (S,)); undiscounted, V_T = 0."""
+    """Backward pass over T steps: returns (pi_t(a|s) (T, S, A), V_0 (S,)); undiscounted, V_T = 0.
+
+    ``V_t = m + log sum_a exp(Q_t - m)`` with ``m = max_a Q_t``, so nothing overflows; the local
+    action probabilities ``pi_t = exp(Q_t - V_t)`` (Ziebart's ``Z_a / Z_s``) come from the same exponentials.
+    """
     S, A = mdp.n_states, mdp.n_actions
-    P = mdp.P_sparse()
-    log_pi = np.empty((T, S, A))
+    P_am, _ = _action_major(mdp)
+    pi = np.empty((T, A, S))
     V = np.zeros(S)
+    r = np.asarray(r, dtype=np.float64)
     for t in range(T - 1, -1, -1):
-        Q = r[:, None] + (P @ V).reshape(S, A)
-        V = logsumexp(Q, axis=1)
-        log_pi[t] = Q - V[:, None]
-    return log_pi, V
+        Q = (P_am @ V).reshape(A, S)
+        Q += r
+        m = Q.max(axis=0)
+        e = pi[t]
+        np.subtract(Q, m, out=e)
+        np.exp(e, out=e)
+        z = e.sum(axis=0)
+        e /= z
+        V = m + np.log(z)
+    return pi.transpose(0, 2, 1), V
 
 
-def expected_svf_finite(mdp: TabularMDP, log_pi: np.ndarray) -> np.ndarray:
-    """Forward pass: ``D_s = sum_{t<T} D_{s,t}`` with ``D_{.,0} = p0`` (Ziebart 2008, Alg. 1)."""
-    PT = mdp.P_sparse().T.tocsr()
+def expected_svf_finite(mdp: TabularMDP, pi: np.ndarray) -> np.ndarray:
+    """Forward pass: ``D_s = sum_{t<T} D_{s,t}`` with ``D_{.,0} = p0`` (Ziebart 2008, Alg. 1); pi (T, S, A)."""
+    _, PT_am = _action_major(mdp)
     D = mdp.p0.copy()
     total = D.copy()
-    for t in range(log_pi.shape[0] - 1):
-        D = PT @ (D[:, None] * np.exp(log_pi[t])).ravel()
+    for t in range(pi.shape[0] - 1):
+        D = PT_am @ (pi[t].T * D).ravel()
         total += D
     return total
 
 
 def soft_value_iteration_discounted(mdp: TabularMDP, r: np.ndarray, *, tol: float = 1e-12,
                                     max_iter: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
-    """Infinite-horizon soft values ``V = log sum_a exp(r + gamma P V)``: (log_pi (S, A), V (S,))."""
+    """Infinite-horizon soft values ``V = log sum_a exp(r + gamma P V)``: (pi (S, A), V (S,))."""
     S, A = mdp.n_states, mdp.n_actions
     P = mdp.P_sparse()
     V = np.zeros(S)
@@ -64,13 +87,13 @@ def soft_value_iteration_discounted(mdp: TabularMDP, r: np.ndarray, *, tol: floa
         if done:
             break
     Q = r[:, None] + mdp.discount * (P @ V).reshape(S, A)
-    return Q - V[:, None], V
+    return np.exp(Q - V[:, None]), V
 
 
-def expected_svf_discounted(mdp: TabularMDP, log_pi: np.ndarray) -> np.ndarray:
+def expected_svf_discounted(mdp: TabularMDP, pi: np.ndarray) -> np.ndarray:
     """Discounted visitation ``D = p0 + gamma P_pi^T D``, solved exactly (sparse LU)."""
     S, A = mdp.n_states, mdp.n_actions
-    weights = sp.diags(np.exp(log_pi).ravel()) @ mdp.P_sparse()
+    weights = sp.diags(pi.ravel()) @ mdp.P_sparse()
     summer = sp.kron(sp.eye(S), np.ones((1, A)), format="csr")
     P_pi = (summer @ weights).tocsc()
     M = sp.eye(S, format="csc") - mdp.discount * P_pi.T
@@ -79,13 +102,13 @@ def expected_svf_discounted(mdp: TabularMDP, log_pi: np.ndarray) -> np.ndarray:
 
 def maxent_pass(mdp: TabularMDP, r: np.ndarray, *, variant: str = "finite",
                 T: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One backward + forward pass: (expected SVF D (S,), V_0 (S,), log_pi)."""
+    """One backward + forward pass: (expected SVF D (S,), V_0 (S,), soft policy pi)."""
     if variant == "finite":
-        log_pi, V = soft_value_iteration_finite(mdp, r, mdp.horizon if T is None else T)
-        return expected_svf_finite(mdp, log_pi), V, log_pi
+        pi, V = soft_value_iteration_finite(mdp, r, mdp.horizon if T is None else T)
+        return expected_svf_finite(mdp, pi), V, pi
     if variant == "discounted":
-        log_pi, V = soft_value_iteration_discounted(mdp, r)
-        return expected_svf_discounted(mdp, log_pi), V, log_pi
+        pi, V = soft_value_iteration_discounted(mdp, r)
+        return expected_svf_discounted(mdp, pi), V, pi
     raise MDPError(f"MaxEnt variant must be 'finite' or 'discounted', got {variant!r}")
 
 
