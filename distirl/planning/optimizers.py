@@ -28,6 +28,8 @@ class SAConfig:
     """Initial temperature as a multiple of the std of the initial chains' costs."""
     final_ratio: float = 1e-3
     """Final temperature over initial; the geometric cooling factor follows from the iteration count."""
+    anneal_step: bool = True
+    """Shrink the move std with the temperature, ``step_k = step_scale sqrt(T_k / T_0)`` (fast annealing)."""
 
     def __post_init__(self) -> None:
         if self.step_scale <= 0 or self.t0_scale <= 0 or not 0 < self.final_ratio <= 1:
@@ -228,9 +230,11 @@ class SimulatedAnnealing(Optimizer):
         finite = c[np.isfinite(c)]
         t0 = cfg.t0_scale * (float(np.std(finite)) if finite.size > 1 else 1.0) + 1e-12
         for k in range(n_iter):
-            y = gaussian_move(x, lo, hi, cfg.step_scale, rng)
+            temp = sa_temperature(t0, cfg.final_ratio, k, n_iter)
+            step = cfg.step_scale * (np.sqrt(temp / t0) if cfg.anneal_step else 1.0)
+            y = gaussian_move(x, lo, hi, step, rng)
             cy = track(y)
-            acc = metropolis_accept(c, cy, sa_temperature(t0, cfg.final_ratio, k, n_iter), rng.random(p))
+            acc = metropolis_accept(c, cy, temp, rng.random(p))
             x[acc], c[acc] = y[acc], cy[acc]
 
 
@@ -328,9 +332,13 @@ class CrossEntropyMethod(Optimizer):
         mean = (lo + hi) / 2 if init is None else init.copy()
         std = cfg.init_std * width
         n_elite = max(1, int(round(cfg.elite_fraction * p)))
+        first = True
         while track.left > 0:
             n = min(p, track.left)
             x = np.clip(mean + std * rng.standard_normal((n, *lo.shape)), lo, hi)
+            if first and init is not None:
+                x[0] = init
+            first = False
             c = track(x)
             elite = x[np.argsort(c)[:min(n_elite, n)]]
             mean = cfg.alpha * mean + (1 - cfg.alpha) * elite.mean(axis=0)
