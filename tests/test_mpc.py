@@ -1,0 +1,111 @@
+"""The mpc job: bad input rejected before anything runs, a tiny end-to-end run, and planner actors whose
+sharded scoring equals single-process scoring."""
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from distirl.cli import main as cli_main
+from distirl.cli import resolve_config
+from distirl.config import ConfigError
+from distirl.jobs import JobContext
+from distirl.jobs.mpc import run_mpc
+from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
+from distirl.planning.mpc import LocalPlanner, PlannerConfig, sequence_cost
+from distirl.planning.tasks import make_task, pendulum_reward
+from distirl.runs import RunFolder
+
+TINY = ["env.max_episode_steps=20", "model.hidden=16", "model.epochs=2", "planner.horizon=3",
+        "planner.budget=20", "planner.population=10", "train.random_episodes=1", "train.iterations=1",
+        "train.eval_episodes=2", "train.heldout_episodes=1"]
+
+
+@pytest.mark.parametrize("override,match", [
+    ("planner.optimizer=pso", r"planner.optimizer.*'pso' is not one of \['rs', 'sa', 'abc', 'cem'\]"),
+    ("planner.horizon=0", "planner.horizon must be >= 1"),
+    ("planner.population=0", "planner.population must be >= 1"),
+    ("planner.budget=5", r"planner.budget \(5\) must be >= planner.population"),
+    ("env.id=distirl/NoSuchEnv-v0", "unknown env id 'distirl/NoSuchEnv-v0'"),
+    ("planner.bogus=1", "unknown key 'planner.bogus'"),
+])
+def test_bad_config_is_rejected(override, match):
+    with pytest.raises(ConfigError, match=match):
+        resolve_config("configs/mpc_pendulum.yaml", [override])
+
+
+@pytest.mark.parametrize("low,high,match", [
+    ([-1.0, -1.0], [1.0, 1.0], "the action space has 1 dims"),
+    ([1.0], [-1.0], r"index 0 has \[1.0, -1.0\]"),
+    ([-3.0], [1.0], "leaves the action space"),
+])
+def test_bounds_not_matching_action_space_fail_before_running(tmp_path, low, high, match):
+    _, cfg = resolve_config("configs/mpc_pendulum.yaml", TINY + [f"env.action_low={low}", f"env.action_high={high}"])
+    folder = RunFolder(tmp_path / "r", tensorboard=False)
+    with pytest.raises(ConfigError, match=match):
+        run_mpc(cfg, folder, JobContext())
+    assert folder.rows == []                            # nothing ran
+
+
+def test_tiny_pendulum_job_end_to_end(tmp_path):
+    args = ["--config", "configs/mpc_pendulum.yaml", "--out", str(tmp_path), "--no-progress",
+            "--set", "run.name=tiny", "--set", "planner.optimizer=abc"] + sum((["--set", o] for o in TINY), [])
+    assert cli_main(args) == 0
+    summary = json.loads((tmp_path / "tiny" / "summary.json").read_text())
+    for key in ("optimizer", "planning_ms_per_step", "model_one_step_mse", "candidates_per_s"):
+        assert key in summary
+    assert summary["optimizer"] == "abc"
+    assert summary["env_steps"] == 20 * 2              # one random + one controller episode
+    assert summary["eval_env_steps"] == 20 * 2 and len(summary["eval_returns"]) == 2
+    assert summary["evaluations_per_plan"] <= 20
+    assert np.isfinite(summary["eval_return_mean"]) and summary["model_one_step_mse"] > 0
+
+
+def test_pendulum_reward_matches_env():
+    env = gym.make("Pendulum-v1")
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a = rng.uniform(-3, 3, 1).astype(np.float32)          # beyond the bounds: the env clips
+        nxt, r, *_ = env.step(a)
+        assert pendulum_reward(obs[None].astype(np.float64), a[None], nxt[None])[0] == pytest.approx(r, rel=1e-5)
+        obs = nxt
+
+
+def test_planner_actor_shards_equal_single_process(ray_session):
+    from distirl.actors.planner import PlannerPool
+
+    env = gym.make("Pendulum-v1")
+    task = make_task(env)
+    mcfg = DynamicsConfig(hidden=16, epochs=2)
+    model = DynamicsModel(state_dim=3, action_dim=1, config=mcfg, seed=0)
+    rng = np.random.default_rng(0)
+    s = rng.uniform(-1, 1, (200, 3)).astype(np.float32)
+    a = rng.uniform(-2, 2, (200, 1)).astype(np.float32)
+    model.train(s, a, s + 0.1 * a)
+    pcfg = PlannerConfig(optimizer="rs", horizon=4, budget=60, population=30)
+    lo, hi = np.array([-2.0]), np.array([2.0])
+    pool = PlannerPool(num_planners=2, mode="shard", env="Pendulum-v1", env_kwargs={}, model_config=mcfg,
+                       planner=pcfg, lower=lo, upper=hi, state_dim=3, action_dim=1, seed=0)
+    try:
+        pool.set_weights(model.get_weights(), model.version)
+        obs = np.array([1.0, 0.0, 0.5], np.float32)
+        cands = rng.uniform(-2, 2, (31, 4, 1))            # odd size: unequal shards
+        want = sequence_cost(model, task, obs, cands, pcfg)
+        assert np.allclose(pool.score(obs, cands), want, rtol=1e-6, atol=1e-7)
+        local = LocalPlanner(model=model, task=task, config=pcfg, lower=lo, upper=hi)
+        r_local = local.plan(obs, None, np.random.default_rng(5))
+        r_pool = pool.plan(obs, None, np.random.default_rng(5))
+        assert np.array_equal(r_local.best, r_pool.best) and r_pool.cost == pytest.approx(r_local.cost, rel=1e-6)
+        assert r_pool.evaluations == 60
+        pool.mode = "restarts"                              # each actor: budget / 2 with its own seed
+        r_rs = pool.plan(obs, None, np.random.default_rng(6))
+        assert r_rs.evaluations == 60
+        assert r_rs.cost == pytest.approx(float(sequence_cost(model, task, obs, r_rs.best[None], pcfg)[0]), rel=1e-6)
+        with pytest.raises(Exception, match="holds model version"):
+            pool.version = 99
+            pool.score(obs, cands)
+    finally:
+        pool.close()
