@@ -21,10 +21,11 @@ ppo:
   lam: 0.95
   clip: 0.2
   ent_coef: 0.0
+  vf_clip: 0.0
 policy:
   hidden: [64, 64]
   activation: tanh
-  init_log_std: -0.5
+  init_log_std: 0.0
 eval:
   every_updates: 10
   episodes: 10

@@ -1,6 +1,7 @@
 """Command line: ``python launch.py [--config FILE] [--workers N] [--set a.b=v ...] ...``.
 
-Subcommands: ``sweep FILE`` (Ray Tune sweep over any training config).
+Subcommands: ``sweep FILE`` (Ray Tune sweep over any training config), ``record --checkpoint PATH
+--episodes N --out FILE`` (demonstrations from a checkpoint's deterministic policy).
 """
 from __future__ import annotations
 
@@ -87,6 +88,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from distirl.actors.sweep import main as sweep_main
 
             path = sweep_main(argv[1:])
+        elif argv and argv[0] == "record":
+            from distirl.jobs.imitation import record_main
+
+            path = record_main(argv[1:])
         else:
             path = run_training(train_parser().parse_args(argv))
     except ConfigError as exc:

@@ -15,6 +15,7 @@ from distirl.nets.policy import PolicyConfig
 from distirl.rl.learner import EvalConfig, LearnerConfig
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.rollout import RolloutConfig
+from distirl.rl.trpo import TRPOConfig
 from distirl.transport.channel import TransportConfig
 
 log = logging.getLogger(__name__)
@@ -46,18 +47,23 @@ class WorkersConfig:
 
 @dataclass(frozen=True)
 class RLJobConfig:
-    """A policy-optimisation job: PPO on one environment with N rollout workers."""
+    """A policy-optimisation job: PPO or TRPO (``learner.algorithm``) on one environment with N rollout workers."""
 
     job: str = "ppo"
     run: RunConfig = RunConfig()
     env: EnvConfig = EnvConfig()
     policy: PolicyConfig = PolicyConfig()
     ppo: PPOConfig = PPOConfig()
+    trpo: TRPOConfig = TRPOConfig()
     rollout: RolloutConfig = RolloutConfig()
     learner: LearnerConfig = LearnerConfig()
     eval: EvalConfig = EvalConfig()
     transport: TransportConfig = TransportConfig()
     workers: WorkersConfig = WorkersConfig()
+
+    def __post_init__(self) -> None:
+        if self.job == "trpo" and self.learner.algorithm != "trpo":
+            raise ValueError(f"job 'trpo' needs learner.algorithm: trpo, got {self.learner.algorithm!r}")
 
 
 class Backend(Protocol):
@@ -73,10 +79,12 @@ class Backend(Protocol):
     def close(self) -> None: ...
 
 
-def backend_kwargs(cfg: RLJobConfig, num_workers: int) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Constructor arguments of the learner and of each sampler (seeds offset by worker index)."""
-    learner_kwargs = dict(env=cfg.env, policy=cfg.policy, ppo=cfg.ppo, learner=cfg.learner,
-                          evaluation=cfg.eval, seed=cfg.run.seed)
+def backend_kwargs(cfg: RLJobConfig, num_workers: int,
+                   learner_extra: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Constructor arguments of the learner and of each sampler (seeds offset by worker index);
+    ``learner_extra`` adds learner arguments (reward learner factory, expert data, policy warm start)."""
+    learner_kwargs = dict(env=cfg.env, policy=cfg.policy, ppo=cfg.ppo, trpo=cfg.trpo, learner=cfg.learner,
+                          evaluation=cfg.eval, seed=cfg.run.seed, **(learner_extra or {}))
     sampler_kwargs = [
         dict(env=cfg.env, policy=cfg.policy, rollout=cfg.rollout, actor_id=i, seed=cfg.run.seed + 1000 * (i + 1),
              fail_at_step=cfg.workers.fail_at_step if i == cfg.workers.fail_worker else -1)
@@ -93,9 +101,10 @@ def fragments_per_version(cfg: RLJobConfig, num_workers: int) -> int:
     return max(1, math.ceil(cfg.learner.train_batch_size / steps))
 
 
-def make_backend(cfg: RLJobConfig, *, num_workers: int, serial: bool, address: str | None) -> Backend:
+def make_backend(cfg: RLJobConfig, *, num_workers: int, serial: bool, address: str | None,
+                 learner_extra: dict[str, Any] | None = None) -> Backend:
     """The serial backend, or the Ray backend on a local or joined cluster."""
-    learner_kwargs, sampler_kwargs = backend_kwargs(cfg, num_workers)
+    learner_kwargs, sampler_kwargs = backend_kwargs(cfg, num_workers, learner_extra)
     if serial:
         from distirl.actors.serial import SerialBackend
 
@@ -184,10 +193,13 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     }
 
 
-def run_rl_job(cfg: RLJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
-    """Entry point of RL jobs: pick the backend from the context, train, close."""
+def run_rl_job(cfg: RLJobConfig, folder: Any, ctx: Any, learner_extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Entry point of RL jobs: pick the backend from the context, train, close.
+
+    Callers validate their inputs (demonstrations, checkpoints) before this starts any actor."""
     num_workers = ctx.workers or cfg.workers.num_workers
-    backend = make_backend(cfg, num_workers=num_workers, serial=ctx.serial, address=ctx.address)
+    backend = make_backend(cfg, num_workers=num_workers, serial=ctx.serial, address=ctx.address,
+                           learner_extra=learner_extra)
     progress = os.environ.get("DISTIRL_NO_PROGRESS", "0") != "1"
     try:
         summary = train(backend, cfg, folder, resume=ctx.resume, progress=progress)

@@ -16,6 +16,11 @@ from distirl.config import ConfigError
 #: job name -> module that defines ``JOB``
 JOB_MODULES: dict[str, str] = {
     "ppo": "distirl.jobs.rl",
+    "trpo": "distirl.jobs.rl",
+    "gail": "distirl.jobs.imitation",
+    "vail": "distirl.jobs.imitation",
+    "airl": "distirl.jobs.imitation",
+    "bc": "distirl.jobs.imitation",
     "easy21_qlearning": "distirl.jobs.tabular",
     "easy21_mc": "distirl.jobs.tabular",
     "easy21_sarsa_lambda": "distirl.jobs.tabular",

@@ -1,0 +1,361 @@
+"""Expert demonstrations for continuous-control imitation: a documented ``.npz`` format, validated
+loading, recording from a policy checkpoint, and a reader for the ``imitation`` library's files.
+
+File format (``np.savez_compressed``, readable with ``allow_pickle=False``), K trajectories of
+lengths T_1..T_K, N = sum T_k transitions:
+
+=============  ===================  ============================================================
+field          shape, dtype         meaning
+=============  ===================  ============================================================
+obs            (N + K, obs_dim) f4  each trajectory's T_k + 1 observations, trajectories in order
+actions        (N, act_dim) f4      action taken in obs[t] (``(N,)`` int64 for Discrete spaces)
+rewards        (N,) f4              true environment reward of each step
+lengths        (K,) i8              T_k, every one >= 1
+terminated     (K,) bool            trajectory k ended in a terminal state (no bootstrap)
+truncated      (K,) bool            trajectory k was cut by a time limit
+meta           () str               JSON: format_version, env_id, observation_space and
+                                    action_space ({"type", "shape", "n"}), expert_return (mean
+                                    episode return), random_return (mean return of uniform random
+                                    actions, when known), command that produced the file, created
+=============  ===================  ============================================================
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+FORMAT_VERSION = 1
+FIELDS = ("obs", "actions", "rewards", "lengths", "terminated", "truncated", "meta")
+
+
+class DemoError(ValueError):
+    """A malformed or mismatched demonstration file; the message names the file and the field."""
+
+
+def space_spec(space: gym.Space) -> dict[str, Any]:
+    """JSON description of a flat Box or Discrete space."""
+    if isinstance(space, gym.spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n)}
+    if isinstance(space, gym.spaces.Box):
+        return {"type": "Box", "shape": [int(s) for s in space.shape]}
+    raise DemoError(f"unsupported space {space}")
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """B flat transitions, as reward learners consume them (policy batches and expert data alike)."""
+
+    obs: np.ndarray
+    """(B, obs_dim) float32: raw observations."""
+    actions: np.ndarray
+    """(B, act_dim) float32, or (B,) int64."""
+    next_obs: np.ndarray
+    """(B, obs_dim) float32: the true next observations."""
+    done: np.ndarray
+    """(B,) bool: the transition ended the episode in a terminal state."""
+    log_probs: np.ndarray | None = None
+    """(B,) float32: log pi(a|s) under the current policy, for reward learners that need it (AIRL)."""
+
+    def __post_init__(self) -> None:
+        b = len(self.obs)
+        for name in ("actions", "next_obs", "done") + (("log_probs",) if self.log_probs is not None else ()):
+            if len(getattr(self, name)) != b:
+                raise DemoError(f"transitions: field '{name}' has {len(getattr(self, name))} rows, 'obs' has {b}")
+        if self.next_obs.shape != self.obs.shape:
+            raise DemoError(f"transitions: field 'next_obs' has shape {self.next_obs.shape}, 'obs' {self.obs.shape}")
+
+    def __len__(self) -> int:
+        return int(len(self.obs))
+
+    def take(self, idx: np.ndarray) -> "Transitions":
+        """The rows ``idx``."""
+        lp = None if self.log_probs is None else self.log_probs[idx]
+        return Transitions(self.obs[idx], self.actions[idx], self.next_obs[idx], self.done[idx], lp)
+
+
+@dataclass(frozen=True)
+class DemoSet:
+    """K expert trajectories stored flat (see the module docstring for the fields)."""
+
+    obs: np.ndarray
+    """(N + K, obs_dim) float32: T_k + 1 observations per trajectory."""
+    actions: np.ndarray
+    """(N, act_dim) float32, or (N,) int64 for Discrete actions."""
+    rewards: np.ndarray
+    """(N,) float32: true rewards."""
+    lengths: np.ndarray
+    """(K,) int64: trajectory lengths T_k >= 1."""
+    terminated: np.ndarray
+    """(K,) bool: trajectory ended in a terminal state."""
+    truncated: np.ndarray
+    """(K,) bool: trajectory was cut by a time limit."""
+    meta: dict[str, Any] = field(default_factory=dict)
+    """env_id, observation_space, action_space, expert_return, random_return, command, created."""
+    source: str = "<memory>"
+    """Where the set came from (named in error messages)."""
+
+    def __post_init__(self) -> None:
+        src = self.source
+
+        def need(name: str, ok: bool, what: str) -> None:
+            if not ok:
+                raise DemoError(f"{src}: field '{name}' {what}")
+
+        for name, dtypes in (("obs", (np.float32,)), ("actions", (np.float32, np.int64)), ("rewards", (np.float32,)),
+                             ("lengths", (np.int64,)), ("terminated", (np.bool_,)), ("truncated", (np.bool_,))):
+            arr = getattr(self, name)
+            need(name, isinstance(arr, np.ndarray), f"must be a numpy array, got {type(arr).__name__}")
+            need(name, arr.dtype in [np.dtype(d) for d in dtypes],
+                 f"has dtype {arr.dtype}, expected {' or '.join(np.dtype(d).name for d in dtypes)}")
+        k = len(self.lengths)
+        need("lengths", self.lengths.ndim == 1 and k > 0, f"is empty or not 1-D (shape {self.lengths.shape}): "
+             "a demonstration file needs at least one trajectory")
+        bad = np.flatnonzero(self.lengths < 1)
+        need("lengths", len(bad) == 0, f"has a trajectory of length < 1 at index {bad[:1].tolist()}")
+        n = int(self.lengths.sum())
+        need("obs", self.obs.ndim == 2 and self.obs.shape[0] == n + k,
+             f"has shape {self.obs.shape}, expected ({n + k}, obs_dim): sum(lengths) + one final obs per trajectory")
+        need("actions", self.actions.shape[:1] == (n,) and self.actions.ndim in (1, 2),
+             f"has shape {self.actions.shape}, expected ({n}, ...) = sum(lengths)")
+        need("rewards", self.rewards.shape == (n,), f"has shape {self.rewards.shape}, expected ({n},)")
+        for name in ("terminated", "truncated"):
+            need(name, getattr(self, name).shape == (k,), f"has shape {getattr(self, name).shape}, expected ({k},)")
+        for name in ("obs", "actions", "rewards"):
+            arr = getattr(self, name)
+            if arr.dtype.kind == "f":
+                finite = np.isfinite(arr).reshape(len(arr), -1).all(1)
+                rows = np.flatnonzero(~finite)
+                need(name, len(rows) == 0, f"contains NaN or inf at row {int(rows[0]) if len(rows) else -1}")
+
+    @property
+    def num_trajectories(self) -> int:
+        """K."""
+        return int(len(self.lengths))
+
+    @property
+    def num_transitions(self) -> int:
+        """N = sum T_k."""
+        return int(self.lengths.sum())
+
+    @property
+    def env_id(self) -> str:
+        """The gymnasium id the set was recorded on ('' if unknown)."""
+        return str(self.meta.get("env_id", ""))
+
+    def returns(self) -> np.ndarray:
+        """(K,) undiscounted true return of each trajectory."""
+        return np.add.reduceat(self.rewards.astype(np.float64), np.r_[0, np.cumsum(self.lengths)[:-1]])
+
+    def transitions(self) -> Transitions:
+        """All N transitions flat; ``done`` marks the last step of trajectories that terminated."""
+        starts = np.r_[0, np.cumsum(self.lengths + 1)[:-1]]
+        idx = np.concatenate([s + np.arange(t) for s, t in zip(starts, self.lengths)])
+        done = np.zeros(self.num_transitions, bool)
+        ends = np.cumsum(self.lengths) - 1
+        done[ends] = self.terminated
+        return Transitions(self.obs[idx], self.actions, self.obs[idx + 1], done)
+
+    def head(self, k: int) -> "DemoSet":
+        """The first ``k`` trajectories (all of them when k exceeds K)."""
+        k = min(int(k), self.num_trajectories)
+        if k < 1:
+            raise DemoError(f"{self.source}: asked for {k} trajectories; at least 1 is needed")
+        n = int(self.lengths[:k].sum())
+        return DemoSet(obs=self.obs[:n + k], actions=self.actions[:n], rewards=self.rewards[:n],
+                       lengths=self.lengths[:k], terminated=self.terminated[:k], truncated=self.truncated[:k],
+                       meta=dict(self.meta, expert_return=float(self.returns()[:k].mean())), source=self.source)
+
+    def check_spaces(self, obs_space: gym.Space, act_space: gym.Space, env_id: str = "") -> None:
+        """Raise a DemoError naming the file, the field and both shapes when the env's spaces differ."""
+        where = f"env {env_id}" if env_id else "the env"
+        if not isinstance(obs_space, gym.spaces.Box) or self.obs.shape[1:] != obs_space.shape:
+            raise DemoError(f"{self.source}: field 'obs' has per-step shape {self.obs.shape[1:]}, but {where} "
+                            f"has observation space {obs_space} (demonstrations for another env?)")
+        if isinstance(act_space, gym.spaces.Discrete):
+            if self.actions.ndim != 1 or self.actions.dtype != np.int64:
+                raise DemoError(f"{self.source}: field 'actions' has shape {self.actions.shape[1:]} "
+                                f"{self.actions.dtype}, but {where} has discrete actions {act_space}")
+            bad = np.flatnonzero((self.actions < 0) | (self.actions >= act_space.n))
+            if len(bad):
+                raise DemoError(f"{self.source}: field 'actions' has {self.actions[bad[0]]} at row {bad[0]}, "
+                                f"outside {act_space}")
+        elif self.actions.shape[1:] != act_space.shape:
+            raise DemoError(f"{self.source}: field 'actions' has per-step shape {self.actions.shape[1:]}, but "
+                            f"{where} has action space {act_space} (demonstrations for another env?)")
+        if env_id and self.env_id and self.env_id != env_id:
+            raise DemoError(f"{self.source}: recorded on {self.env_id!r} (meta 'env_id'), but the config's env "
+                            f"is {env_id!r}")
+
+
+def save_demos(demos: DemoSet, path: str | Path) -> Path:
+    """Write ``demos`` to ``path`` (.npz) in the documented format."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    meta = dict(demos.meta, format_version=FORMAT_VERSION)
+    meta.setdefault("expert_return", float(demos.returns().mean()))
+    with p.open("wb") as fh:
+        np.savez_compressed(fh, obs=demos.obs, actions=demos.actions, rewards=demos.rewards, lengths=demos.lengths,
+                            terminated=demos.terminated, truncated=demos.truncated, meta=np.array(json.dumps(meta)))
+    return p
+
+
+def load_demos(path: str | Path, *, obs_space: gym.Space | None = None, act_space: gym.Space | None = None,
+               env_id: str = "") -> DemoSet:
+    """Read and validate a demonstration file; with spaces given, check them too (DemoError on any fault)."""
+    p = Path(path)
+    if not p.is_file():
+        raise DemoError(f"demonstration file not found: {p}")
+    try:
+        with np.load(p, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError) as exc:
+        raise DemoError(f"{p}: not a readable .npz demonstration file ({exc})") from None
+    missing = [f for f in FIELDS if f not in arrays]
+    if missing:
+        raise DemoError(f"{p}: missing field '{missing[0]}' (a demonstration file has {list(FIELDS)})")
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+    except json.JSONDecodeError as exc:
+        raise DemoError(f"{p}: field 'meta' is not JSON ({exc})") from None
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise DemoError(f"{p}: field 'meta' has format_version {meta.get('format_version')!r}, "
+                        f"expected {FORMAT_VERSION}")
+    demos = DemoSet(**{k: arrays[k] for k in FIELDS if k != "meta"}, meta=meta, source=str(p))
+    if obs_space is not None and act_space is not None:
+        demos.check_spaces(obs_space, act_space, env_id)
+    return demos
+
+
+def from_trajectories(trajs: list[dict[str, np.ndarray]], *, meta: dict[str, Any], source: str) -> DemoSet:
+    """Build a set from per-trajectory dicts with obs (T+1), actions (T), rewards (T), terminated, truncated."""
+    if not trajs:
+        raise DemoError(f"{source}: no trajectories")
+    acts = [np.asarray(t["actions"]) for t in trajs]
+    discrete = all(a.dtype.kind in "iu" for a in acts) and acts[0].ndim == 1
+    return DemoSet(obs=np.concatenate([np.asarray(t["obs"], np.float32) for t in trajs]),
+                   actions=np.concatenate(acts).astype(np.int64 if discrete else np.float32),
+                   rewards=np.concatenate([np.asarray(t["rewards"], np.float32) for t in trajs]),
+                   lengths=np.array([len(a) for a in acts], np.int64),
+                   terminated=np.array([bool(t["terminated"]) for t in trajs]),
+                   truncated=np.array([bool(t["truncated"]) for t in trajs]), meta=meta, source=source)
+
+
+def rollout_episodes(env: gym.Env, act: Any, episodes: int, seed: int) -> list[dict[str, np.ndarray]]:
+    """Run ``episodes`` episodes with ``act(obs) -> action``; per-trajectory dicts for :func:`from_trajectories`."""
+    out = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        o, a, r = [np.asarray(obs, np.float32)], [], []
+        while True:
+            action = act(o[-1])
+            obs, rew, term, trunc, _ = env.step(action)
+            a.append(np.asarray(action))
+            r.append(float(rew))
+            o.append(np.asarray(obs, np.float32))
+            if term or trunc:
+                break
+        out.append({"obs": np.stack(o), "actions": np.stack(a), "rewards": np.array(r, np.float32),
+                    "terminated": bool(term), "truncated": bool(trunc and not term)})
+    return out
+
+
+def random_return(env: gym.Env, episodes: int = 10, seed: int = 0) -> float:
+    """Mean true return of uniformly random actions (the normalised score's zero)."""
+    env.action_space.seed(seed)
+    trajs = rollout_episodes(env, lambda _: env.action_space.sample(), episodes, seed)
+    return float(np.mean([t["rewards"].sum() for t in trajs]))
+
+
+def normalized_score(ret: float, random: float, expert: float) -> float:
+    """(R - R_random) / (R_expert - R_random)."""
+    return float((ret - random) / (expert - random)) if expert != random else float("nan")
+
+
+def record_demos(policy: Any, env: gym.Env, *, env_id: str, episodes: int, seed: int, command: str,
+                 deterministic: bool = True) -> DemoSet:
+    """Roll out ``policy`` (an ActorCritic) for ``episodes`` episodes and package them with metadata."""
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+
+    def act(o: np.ndarray) -> np.ndarray:
+        a, _, _ = policy.act(o[None], deterministic=deterministic)
+        a = a[0]
+        return a if discrete else np.clip(a, env.action_space.low, env.action_space.high).astype(np.float32)
+
+    trajs = rollout_episodes(env, act, episodes, seed)
+    meta = {"env_id": env_id, "observation_space": space_spec(env.observation_space),
+            "action_space": space_spec(env.action_space),
+            "expert_return": float(np.mean([t["rewards"].sum() for t in trajs])),
+            "random_return": random_return(env, 10, seed + 100_000), "command": command,
+            "deterministic": deterministic, "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    return from_trajectories(trajs, meta=meta, source=f"recorded from {env_id}")
+
+
+def _imitation_npz(p: Path) -> list[dict[str, np.ndarray]]:
+    """The ``imitation`` library's condensed .npz: obs/acts concatenated, ``indices`` = K-1 split points."""
+    with np.load(p, allow_pickle=False) as data:   # 'infos' (pickled objects) is never read
+        for key in ("obs", "acts", "terminal", "indices"):
+            if key not in data.files:
+                raise DemoError(f"{p}: missing field '{key}' of the imitation .npz trajectory format")
+        obs, acts, term, idx = data["obs"], data["acts"], data["terminal"], data["indices"].astype(np.int64)
+        rews = data["rews"] if "rews" in data.files else None
+    k = len(term)
+    if len(idx) != k - 1:
+        raise DemoError(f"{p}: field 'indices' has {len(idx)} split points for {k} trajectories (expected {k - 1})")
+    obs_parts = np.split(obs, idx + np.arange(k - 1) + 1)
+    act_parts = np.split(acts, idx)
+    rew_parts = np.split(rews, idx) if rews is not None else [np.zeros(len(a), np.float32) for a in act_parts]
+    return [{"obs": o, "actions": a, "rewards": r, "terminated": bool(t), "truncated": not bool(t)}
+            for o, a, r, t in zip(obs_parts, act_parts, rew_parts, term)]
+
+
+def _imitation_arrow(p: Path) -> list[dict[str, np.ndarray]]:
+    """A HuggingFace ``datasets`` folder (``save_to_disk``): one row per trajectory, columns obs, acts,
+    infos, terminal and optionally rews, in Arrow stream files listed by ``state.json``."""
+    import pyarrow as pa
+
+    state = p / "state.json"
+    if state.is_file():
+        files = [p / f["filename"] for f in json.loads(state.read_text()).get("_data_files", [])]
+    else:
+        files = sorted(p.glob("*.arrow"))
+    if not files:
+        raise DemoError(f"{p}: no .arrow data files in this imitation/datasets folder")
+    out = []
+    for f in files:
+        with pa.memory_map(str(f)) as src:
+            try:
+                table = pa.ipc.open_stream(src).read_all()
+            except pa.ArrowInvalid:
+                table = pa.ipc.open_file(src).read_all()
+        cols = set(table.column_names)
+        for key in ("obs", "acts", "terminal"):
+            if key not in cols:
+                raise DemoError(f"{f}: missing column '{key}' of the imitation trajectory format")
+        rows = table.select([c for c in ("obs", "acts", "terminal", "rews") if c in cols]).to_pylist()
+        for row in rows:
+            acts = np.asarray(row["acts"])
+            rews = np.asarray(row["rews"], np.float32) if "rews" in row else np.zeros(len(acts), np.float32)
+            out.append({"obs": np.asarray(row["obs"], np.float32), "actions": acts, "rewards": rews,
+                        "terminated": bool(row["terminal"]), "truncated": not bool(row["terminal"])})
+    return out
+
+
+def read_imitation(path: str | Path, *, env_id: str = "", command: str = "") -> DemoSet:
+    """Read trajectories saved by the ``imitation`` library (its datasets folder or its older .npz) by format."""
+    p = Path(path)
+    if not p.exists():
+        raise DemoError(f"imitation trajectories not found: {p}")
+    trajs = _imitation_arrow(p) if p.is_dir() else _imitation_npz(p)
+    for i, t in enumerate(trajs):
+        if len(t["obs"]) != len(t["actions"]) + 1:
+            raise DemoError(f"{p}: trajectory {i} has {len(t['obs'])} obs for {len(t['actions'])} actions "
+                            "(expected one more obs than actions)")
+    meta = {"env_id": env_id, "command": command or f"read_imitation({str(p)!r})",
+            "expert_return": float(np.mean([t["rewards"].sum() for t in trajs])) if trajs else float("nan")}
+    return from_trajectories(trajs, meta=meta, source=str(p))

@@ -1,0 +1,224 @@
+"""GAIL's discriminator as a reward learner (Ho & Ermon 2016, "Generative Adversarial Imitation Learning").
+
+Sign convention (the paper's and the "Let's do Inverse RL" seed's): ``D(s, a)`` is the probability
+that (s, a) came from the *policy*; the discriminator is trained with label 1 for policy samples and
+0 for expert samples, i.e. it minimises
+    L_D = -E_pi[log D(s, a)] - E_expert[log(1 - D(s, a))]
+(binary cross-entropy, eq. 17 of the paper as a loss). A low D means "looks like the expert", so
+both reward forms are larger for more expert-like pairs:
+    ``neg_log_d``:  r = -log D(s, a)                    (> 0 always: a survival bonus on tasks that terminate)
+    ``logit``:      r = log(1 - D(s, a)) - log D(s, a)  (= -logit D; sign-neutral, the AIRL-style form)
+Rewards are computed from the logit with log-sigmoid, so they stay finite when D saturates.
+
+No ray or zmq here: a plain object with ``reward(obs, act, next_obs, done) -> (B,)`` and
+``update(policy_batch, expert_batch) -> metrics``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from distirl.data.demos import Transitions
+
+
+@dataclass(frozen=True)
+class GAILConfig:
+    """Discriminator network, optimiser and reward form (defaults after the seed: 100x100 tanh, Adam 3e-4)."""
+
+    hidden: tuple[int, ...] = (100, 100)
+    """Hidden widths of the MLP D(s, a)."""
+    activation: Literal["tanh", "relu"] = "tanh"
+    """Hidden activation."""
+    lr: float = 3e-4
+    """Adam step size."""
+    minibatch_size: int = 0
+    """Policy transitions per gradient step (an equal number of expert transitions is drawn); 0 = full batch."""
+    reward_form: Literal["neg_log_d", "logit"] = "neg_log_d"
+    """Reward as a function of D (see the module docstring)."""
+    grad_penalty: float = 0.0
+    """Weight of the zero-centred gradient penalty E||grad_x logit D(x)||^2 on expert inputs; 0 disables."""
+    normalize_reward: bool = False
+    """Divide rewards by a running standard deviation of the rewards seen so far."""
+    obs_clip: float = 10.0
+    """Inputs are standardised by the expert's observation statistics and clipped to +-obs_clip."""
+    weight_decay: float = 0.0
+    """Adam L2 weight decay on the discriminator."""
+
+    def __post_init__(self) -> None:
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ValueError(f"hidden must be positive widths, got {self.hidden}")
+        if self.lr <= 0 or self.minibatch_size < 0 or self.grad_penalty < 0:
+            raise ValueError("lr > 0, minibatch_size >= 0 and grad_penalty >= 0 are required")
+
+
+def mlp(sizes: list[int], activation: str, out_scale: float = 0.1) -> nn.Sequential:
+    """MLP whose last layer is scaled by ``out_scale`` with zero bias (as the seed initialises D)."""
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        lin = nn.Linear(a, b)
+        layers.append(lin)
+        if i < len(sizes) - 2:
+            layers.append(act())
+        else:
+            with torch.no_grad():
+                lin.weight.mul_(out_scale)
+                lin.bias.zero_()
+    return nn.Sequential(*layers)
+
+
+def discriminator_loss(policy_logits: torch.Tensor, expert_logits: torch.Tensor) -> torch.Tensor:
+    """BCE with policy label 1 and expert label 0: -mean log sigma(l_pi) - mean log(1 - sigma(l_E))."""
+    return (F.binary_cross_entropy_with_logits(policy_logits, torch.ones_like(policy_logits))
+            + F.binary_cross_entropy_with_logits(expert_logits, torch.zeros_like(expert_logits)))
+
+
+def gail_reward(logits: torch.Tensor, form: str) -> torch.Tensor:
+    """Reward from D's logit l (D = sigma(l) = P(policy)): -log D = softplus(-l), or -l for ``logit``."""
+    if form == "neg_log_d":
+        return -F.logsigmoid(logits)
+    if form == "logit":
+        return -logits
+    raise ValueError(f"unknown reward form {form!r}")
+
+
+def accuracies(policy_logits: torch.Tensor, expert_logits: torch.Tensor) -> tuple[float, float]:
+    """(expert accuracy = P(D < 0.5 on expert), policy accuracy = P(D > 0.5 on policy)), as in the seed."""
+    return float((expert_logits < 0).float().mean()), float((policy_logits > 0).float().mean())
+
+
+def gradient_penalty(logit_fn: Any, x: torch.Tensor) -> torch.Tensor:
+    """E_x ||d logit(x) / dx||^2 (zero-centred, Mescheder et al. 2018's R1 on the expert samples)."""
+    x = x.detach().requires_grad_(True)
+    (g,) = torch.autograd.grad(logit_fn(x).sum(), x, create_graph=True)
+    return (g ** 2).sum(-1).mean()
+
+
+class RunningScale:
+    """Running variance of a scalar stream (Welford); ``scale(r) = r / sqrt(var + eps)``."""
+
+    def __init__(self) -> None:
+        self.count, self.mean, self.m2 = 0, 0.0, 0.0
+
+    def update(self, x: np.ndarray) -> None:
+        """Fold in a batch of values."""
+        for v in np.asarray(x, np.float64).reshape(-1)[:: max(1, len(x) // 4096)]:
+            self.count += 1
+            d = v - self.mean
+            self.mean += d / self.count
+            self.m2 += d * (v - self.mean)
+
+    def std(self) -> float:
+        """Running standard deviation (1 before any data)."""
+        return float(np.sqrt(self.m2 / self.count)) if self.count > 1 else 1.0
+
+
+class InputNormalizer:
+    """Fixed standardisation of discriminator inputs by the expert's statistics (computed once)."""
+
+    def __init__(self, mean: np.ndarray, std: np.ndarray, clip: float) -> None:
+        self.mean = torch.as_tensor(np.asarray(mean, np.float32))
+        self.std = torch.as_tensor(np.maximum(np.asarray(std, np.float32), 1e-3))
+        self.clip = clip
+
+    def __call__(self, x: np.ndarray | torch.Tensor) -> torch.Tensor:
+        x = torch.as_tensor(x, dtype=torch.float32)
+        return torch.clamp((x - self.mean) / self.std, -self.clip, self.clip)
+
+
+def expert_statistics(expert: Transitions) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and std of the expert observations (the normaliser of every discriminator here)."""
+    return expert.obs.mean(0), expert.obs.std(0)
+
+
+def encode_actions(actions: np.ndarray, act_dim: int, discrete: bool) -> torch.Tensor:
+    """Actions as float features: one-hot for Discrete spaces."""
+    a = torch.as_tensor(actions)
+    if discrete:
+        return F.one_hot(a.long(), act_dim).float()
+    return a.float().reshape(len(a), act_dim)
+
+
+def minibatches(n_policy: int, n_expert: int, size: int, rng: np.random.Generator):
+    """Pairs (policy index, expert index) covering the policy batch once; expert indices drawn at random."""
+    size = size or n_policy
+    order = rng.permutation(n_policy)
+    for s in range(0, n_policy, size):
+        idx = order[s:s + size]
+        yield idx, rng.integers(0, n_expert, len(idx))
+
+
+class GAIL:
+    """Discriminator D(s, a) = sigma(MLP([s_norm, a])) as a reward learner."""
+
+    needs_log_probs = False
+
+    def __init__(self, *, obs_dim: int, act_dim: int, config: GAILConfig, expert: Transitions,
+                 discrete: bool = False, seed: int = 0) -> None:
+        torch.manual_seed(seed)
+        self.config, self.act_dim, self.discrete = config, act_dim, discrete
+        self.norm = InputNormalizer(*expert_statistics(expert), config.obs_clip)
+        self.net = mlp([obs_dim + act_dim, *config.hidden, 1], config.activation)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        self.rng = np.random.default_rng(seed)
+        self.reward_scale = RunningScale()
+
+    def inputs(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:
+        """[normalised obs, action features]."""
+        return torch.cat([self.norm(obs), encode_actions(act, self.act_dim, self.discrete)], -1)
+
+    def logits(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:
+        """Logit of D(s, a) = P(policy | s, a), shape (B,)."""
+        return self.net(self.inputs(obs, act)).squeeze(-1)
+
+    @torch.no_grad()
+    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Imitation reward of each transition (larger = more expert-like), shape (B,)."""
+        r = gail_reward(self.logits(obs, act), self.config.reward_form).numpy().astype(np.float32)
+        if self.config.normalize_reward:
+            self.reward_scale.update(r)
+            r = (r / (self.reward_scale.std() + 1e-8)).astype(np.float32)
+        return r
+
+    def update(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+        """One pass of BCE gradient steps over the policy batch with equal-size expert minibatches."""
+        losses, gps = [], []
+        for pi, ei in minibatches(len(policy), len(expert), self.config.minibatch_size, self.rng):
+            lp = self.logits(policy.obs[pi], policy.actions[pi])
+            xe = self.inputs(expert.obs[ei], expert.actions[ei])
+            le = self.net(xe).squeeze(-1)
+            loss = discriminator_loss(lp, le)
+            if self.config.grad_penalty > 0:
+                gp = gradient_penalty(lambda x: self.net(x).squeeze(-1), xe)
+                loss = loss + self.config.grad_penalty * gp
+                gps.append(float(gp.detach()))
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+            losses.append(float(loss.detach()))
+        out = {"disc_loss": float(np.mean(losses))}
+        if gps:
+            out["grad_penalty"] = float(np.mean(gps))
+        return out | self.evaluate(policy, expert)
+
+    @torch.no_grad()
+    def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+        """Expert and policy accuracies of the current D."""
+        ea, pa = accuracies(self.logits(policy.obs, policy.actions), self.logits(expert.obs, expert.actions))
+        return {"expert_acc": ea, "policy_acc": pa}
+
+    def state(self) -> dict[str, Any]:
+        """Checkpointable state."""
+        return {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "reward_scale": vars(self.reward_scale).copy()}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state`."""
+        self.net.load_state_dict(state["net"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        vars(self.reward_scale).update(state["reward_scale"])

@@ -1,0 +1,247 @@
+"""Imitation jobs on the actor-learner spine: GAIL, VAIL, AIRL (reward learner on the learner,
+PPO or TRPO policy step), behavioural cloning, and recording demonstrations from a checkpoint.
+
+Every input is validated before any actor starts: the demonstration file (fields, NaN, emptiness,
+spaces against the config's env) and an optional warm-start checkpoint (its architecture).
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import io
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from distirl.actors.runner import RLJobConfig, run_rl_job
+from distirl.config import ConfigError, RunConfig
+from distirl.data.demos import DemoError, DemoSet, Transitions, load_demos, normalized_score, random_return
+from distirl.data.demos import record_demos, save_demos
+from distirl.envs.make import EnvConfig, make_env, spaces_of
+from distirl.irl.airl import AIRL, AIRLConfig
+from distirl.irl.bc import BC, BCConfig
+from distirl.irl.gail import GAIL, GAILConfig
+from distirl.irl.vail import VAIL, VAILConfig
+from distirl.jobs import Job
+from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.rl.learner import EvalConfig
+
+REPO_ROOT = Path(__file__).resolve().parent.parent.parent
+
+
+@dataclass(frozen=True)
+class ImitationConfig:
+    """Which demonstrations, how many, and how the policy starts."""
+
+    demos: str = "data/demos/invertedpendulum-v5.npz"
+    """Demonstration file (.npz, see :mod:`distirl.data.demos`); relative paths resolve from the
+    working directory, then from the repository root."""
+    num_trajectories: int = 25
+    """Use the first this many trajectories; 0 uses all."""
+    bc_warm_start: bool = False
+    """Pre-train the policy by behavioural cloning (the ``bc`` section) before the first rollout."""
+    init_checkpoint: str = ""
+    """Start the policy from this checkpoint (``checkpoints/last.pt`` of a run with the same policy shape)."""
+    target_score: float = 0.0
+    """Stop once an evaluation reaches this normalised score; 0 keeps ``eval.target_return``."""
+
+    def __post_init__(self) -> None:
+        if self.num_trajectories < 0 or self.target_score < 0:
+            raise ValueError("imitation.num_trajectories and imitation.target_score must be >= 0")
+
+
+@dataclass(frozen=True)
+class ImitationJobConfig(RLJobConfig):
+    """An adversarial imitation job: the job name (gail, vail, airl) picks the reward learner."""
+
+    job: str = "gail"
+    imitation: ImitationConfig = ImitationConfig()
+    gail: GAILConfig = GAILConfig()
+    vail: VAILConfig = VAILConfig()
+    airl: AIRLConfig = AIRLConfig()
+    bc: BCConfig = BCConfig()
+
+
+@dataclass(frozen=True)
+class BCJobConfig:
+    """Behavioural cloning on the demonstrations, evaluated like every other job."""
+
+    job: str = "bc"
+    run: RunConfig = RunConfig()
+    env: EnvConfig = EnvConfig()
+    policy: PolicyConfig = PolicyConfig()
+    imitation: ImitationConfig = ImitationConfig()
+    bc: BCConfig = BCConfig()
+    eval: EvalConfig = EvalConfig()
+
+
+def resolve_path(path: str) -> Path:
+    """``path`` from the working directory, else from the repository root."""
+    p = Path(path)
+    return p if p.is_absolute() or p.exists() else REPO_ROOT / p
+
+
+def load_job_demos(env: EnvConfig, imitation: ImitationConfig) -> DemoSet:
+    """The demonstrations, validated against the env's spaces; ConfigError naming key and file otherwise."""
+    obs_space, act_space = spaces_of(env)
+    try:
+        demos = load_demos(resolve_path(imitation.demos), obs_space=obs_space, act_space=act_space, env_id=env.id)
+    except DemoError as exc:
+        raise ConfigError(f"key 'imitation.demos': {exc}") from None
+    return demos.head(imitation.num_trajectories) if imitation.num_trajectories else demos
+
+
+def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig) -> dict[str, np.ndarray]:
+    """Policy weights of a checkpoint, checked against the config's architecture (ConfigError otherwise)."""
+    p = resolve_path(path)
+    if not p.is_file():
+        raise ConfigError(f"checkpoint not found: {p}")
+    try:
+        ckpt = torch.load(io.BytesIO(p.read_bytes()), weights_only=False)
+        weights = ckpt["weights"]
+    except Exception as exc:  # any unreadable file is a config problem here
+        raise ConfigError(f"{p}: not a distirl checkpoint ({type(exc).__name__}: {exc})") from None
+    try:
+        ActorCritic(*spaces_of(env), policy).set_weights(weights)
+    except ValueError as exc:
+        raise ConfigError(f"{p}: checkpoint of another architecture than policy {policy} on {env.id}: {exc}") from None
+    return weights
+
+
+def make_reward_learner(name: str, *, obs_dim: int, act_dim: int, discrete: bool, config: Any,
+                        expert: Transitions, seed: int) -> Any:
+    """The reward learner registered as ``name`` (gail, vail, airl)."""
+    cls = {"gail": GAIL, "vail": VAIL, "airl": AIRL}[name]
+    return cls(obs_dim=obs_dim, act_dim=act_dim, config=config, expert=expert, discrete=discrete, seed=seed)
+
+
+def init_policy(policy: ActorCritic, *, weights: dict[str, np.ndarray] | None, bc: BCConfig | None,
+                expert: Transitions | None, seed: int) -> dict[str, float]:
+    """Load warm-start weights and/or run behavioural cloning on the fresh policy."""
+    if weights is not None:
+        policy.set_weights(weights)
+    if bc is not None and expert is not None:
+        return BC(policy, bc, seed=seed).fit(expert)
+    return {}
+
+
+def scores(rows: list[dict[str, Any]], rand: float, expert: float, threshold: float = 0.9) -> dict[str, Any]:
+    """Normalised scores over the logged evaluations; steps and wall time to ``threshold``."""
+    evals = [r for r in rows if isinstance(r.get("eval_return"), (int, float)) and math.isfinite(r["eval_return"])]
+    out: dict[str, Any] = {"steps_to_0.9": None, "wall_s_to_0.9": None}
+    for r in evals:
+        if normalized_score(r["eval_return"], rand, expert) >= threshold:
+            out["steps_to_0.9"], out["wall_s_to_0.9"] = r["step"], r.get("wall_s")
+            break
+    if evals:
+        out["best_normalized_score"] = max(normalized_score(r["eval_return"], rand, expert) for r in evals)
+    return out
+
+
+def run_imitation_job(cfg: ImitationJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
+    """Validate demos and checkpoint, wire the reward learner into the learner, train, score."""
+    demos = load_job_demos(cfg.env, cfg.imitation)
+    weights = load_checkpoint_weights(cfg.imitation.init_checkpoint, cfg.env, cfg.policy) \
+        if cfg.imitation.init_checkpoint else None
+    obs_space, act_space = spaces_of(cfg.env)
+    expert_ret = float(demos.returns().mean())
+    rand = demos.meta.get("random_return")
+    if rand is None:
+        env = make_env(cfg.env)
+        rand = random_return(env, 10, cfg.run.seed + cfg.eval.seed_offset)
+        env.close()
+    if cfg.imitation.target_score > 0:
+        target = rand + cfg.imitation.target_score * (expert_ret - rand)
+        cfg = replace(cfg, eval=replace(cfg.eval, target_return=target))
+    discrete = isinstance(act_space, gym.spaces.Discrete)
+    expert = demos.transitions()
+    act_dim = int(act_space.n) if discrete else int(act_space.shape[0])
+    factory = functools.partial(make_reward_learner, cfg.job, obs_dim=int(obs_space.shape[0]), act_dim=act_dim,
+                                discrete=discrete, config=getattr(cfg, cfg.job), expert=expert, seed=cfg.run.seed)
+    policy_init = None
+    if weights is not None or cfg.imitation.bc_warm_start:
+        policy_init = functools.partial(init_policy, weights=weights, seed=cfg.run.seed,
+                                        bc=cfg.bc if cfg.imitation.bc_warm_start else None, expert=expert)
+    summary = run_rl_job(cfg, folder, ctx, learner_extra=dict(reward_learner=factory, expert=expert,
+                                                               policy_init=policy_init))
+    summary.update(expert_return=expert_ret, random_return=rand, demo_trajectories=demos.num_trajectories,
+                   demo_transitions=demos.num_transitions, demos=str(cfg.imitation.demos),
+                   normalized_score=normalized_score(summary["eval_return"], rand, expert_ret),
+                   **scores(folder.rows, rand, expert_ret))
+    last = {}
+    for row in folder.rows:
+        last.update({k: v for k, v in row.items() if k in ("expert_acc", "policy_acc", "kl", "beta", "disc_loss")
+                     and isinstance(v, (int, float))})
+    summary.update(last)
+    folder.plot("eval_return", x="step", hlines={"expert": expert_ret, "random": rand},
+                title=f"{cfg.job} ({cfg.learner.algorithm}) on {cfg.env.id}")
+    return summary
+
+
+def run_bc_job(cfg: BCJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
+    """Behavioural cloning in this process (no actors needed): fit, evaluate, score."""
+    from distirl.rl.learner import Learner, LearnerConfig
+    from distirl.rl.ppo import PPOConfig
+
+    demos = load_job_demos(cfg.env, cfg.imitation)
+    expert = demos.transitions()
+    t0 = time.perf_counter()
+    learner = Learner(env=cfg.env, policy=cfg.policy, ppo=PPOConfig(), learner=LearnerConfig(),
+                      evaluation=cfg.eval, seed=cfg.run.seed)
+    metrics = BC(learner.policy, cfg.bc, seed=cfg.run.seed).fit(expert)
+    fit_s = time.perf_counter() - t0
+    ret = learner.evaluate()
+    rand = demos.meta.get("random_return", float("nan"))
+    expert_ret = float(demos.returns().mean())
+    folder.log(0, metrics | {"eval_return": ret, "fit_s": fit_s})
+    (folder.checkpoints / "last.pt").write_bytes(learner.state())
+    return metrics | {"eval_return": ret, "expert_return": expert_ret, "random_return": rand, "fit_s": fit_s,
+                      "normalized_score": normalized_score(ret, rand, expert_ret), "env_steps": 0,
+                      "demo_trajectories": demos.num_trajectories, "env_id": cfg.env.id}
+
+
+def record_main(argv: Sequence[str]) -> Path:
+    """``launch.py record --checkpoint PATH --episodes N --out FILE``: record a checkpoint's deterministic policy."""
+    from distirl.cli import resolve_config
+
+    p = argparse.ArgumentParser(prog="launch.py record", description="Record demonstrations from a checkpoint.")
+    p.add_argument("--checkpoint", required=True, help="a run's checkpoints/last.pt (its config.yaml is read)")
+    p.add_argument("--episodes", type=int, default=25)
+    p.add_argument("--out", required=True, help="output .npz")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (episode i uses seed + i)")
+    p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
+    args = p.parse_args(list(argv))
+    ckpt = Path(args.checkpoint)
+    config_path = ckpt.parent.parent / "config.yaml"
+    if not config_path.is_file():
+        raise ConfigError(f"--checkpoint {ckpt}: no config.yaml at {config_path} (expected runs/<name>/checkpoints/)")
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
+    _, cfg = resolve_config(config_path)
+    weights = load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy)
+    policy = ActorCritic(*spaces_of(cfg.env), cfg.policy)
+    policy.set_weights(weights)
+    env = make_env(cfg.env)
+    command = (f"python launch.py record --checkpoint {args.checkpoint} --episodes {args.episodes} "
+               f"--out {args.out} --seed {args.seed}" + (" --stochastic" if args.stochastic else ""))
+    try:
+        demos = record_demos(policy, env, env_id=cfg.env.id, episodes=args.episodes, seed=args.seed,
+                             command=command, deterministic=not args.stochastic)
+    finally:
+        env.close()
+    out = save_demos(demos, args.out)
+    r = demos.returns()
+    print(f"recorded {demos.num_trajectories} episodes, {demos.num_transitions} steps, return "
+          f"{r.mean():.1f} +- {r.std():.1f} (random {demos.meta['random_return']:.1f}) -> {out} "
+          f"({out.stat().st_size / 1e6:.2f} MB)")
+    return out
+
+
+JOBS = {name: Job(config_cls=ImitationJobConfig, run=run_imitation_job) for name in ("gail", "vail", "airl")}
+JOBS["bc"] = Job(config_cls=BCJobConfig, run=run_bc_job)
