@@ -209,3 +209,33 @@ def prediction_errors(model: DynamicsModel, episodes: list[tuple[np.ndarray, np.
         m = np.concatenate(multi)
         out.update({f"h{horizon}_mse": float(m.mean()), f"h{horizon}_nmse": float((m / var).mean())})
     return out
+
+
+class EnvModel:
+    """The environment's own batch physics behind the :class:`DynamicsModel` prediction interface
+    (``obs -> state -> dynamics^repeat -> obs``): a reference that separates optimiser quality from model error."""
+
+    def __init__(self, env, action_repeat: int = 1) -> None:
+        self.base = env.unwrapped
+        self.repeat = action_repeat
+        self.state_dim = int(env.observation_space.shape[0])
+        self.action_dim = int(env.action_space.shape[0])
+        self.version = 0
+        self.config = DynamicsConfig(ensemble=1)
+
+    def step_torch(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Next observation batch of the true dynamics and zero spread."""
+        x = self.base.obs_to_state(s.numpy().astype(np.float64))
+        u = a.numpy().astype(np.float64)
+        for _ in range(self.repeat):
+            x = self.base.dynamics(x, u)
+        nxt = torch.from_numpy(self.base.state_to_obs(x).astype(np.float32))
+        return nxt, torch.zeros_like(nxt)
+
+    def train(self, *args, **kwargs) -> float:
+        """Nothing to learn."""
+        return 0.0
+
+    def predict(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Next observations ``(N, D)``."""
+        return self.step_torch(torch.as_tensor(np.asarray(s, np.float32)), torch.as_tensor(np.asarray(a, np.float32)))[0].numpy()

@@ -1,0 +1,113 @@
+"""MPC candidate scoring: one process batched vs the seed's one-candidate-at-a-time loop vs K planner actors.
+
+``python -m distirl.bench.mpc [--env distirl/Qube-v0] [--repeats 5] [--actors 1,2]``
+
+Measures candidate evaluations per second of a (P, H, A) population on a dynamics MLP, and the latency of
+one full plan (``budget`` evaluations, i.e. one control step's planning) for: the local batched planner,
+K = 1, 2 shard actors, and K = 2 independent restarts. Prints one JSON object on its last line.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import distirl.envs  # noqa: F401
+from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
+from distirl.planning.mpc import LocalPlanner, PlannerConfig, sequence_cost
+from distirl.planning.tasks import make_task
+
+
+def loop_cost(model: DynamicsModel, task, obs0: np.ndarray, seq: np.ndarray) -> float:
+    """The seed's way: one candidate, one model call per step (a (1, D) batch)."""
+    s, total = obs0[None].astype(np.float32), 0.0
+    for t in range(seq.shape[0]):
+        s2 = model.predict(s, seq[t:t + 1])
+        total -= float(task.reward(s.astype(np.float64), seq[t:t + 1], s2.astype(np.float64))[0])
+        s = s2
+    return total
+
+
+def median_time(fn, repeats: int) -> float:
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return statistics.median(out)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="distirl/Qube-v0")
+    p.add_argument("--hidden", type=int, default=256)
+    p.add_argument("--horizon", type=int, default=25)
+    p.add_argument("--population", type=int, default=500)
+    p.add_argument("--budget", type=int, default=500)
+    p.add_argument("--loop-candidates", type=int, default=20)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--actors", default="1,2")
+    p.add_argument("--address", default="local", help="Ray address for the actors ('local': a new instance)")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    env = gym.make(args.env)
+    task = make_task(env)
+    d, a_dim = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+    mcfg = DynamicsConfig(hidden=args.hidden, epochs=1)
+    model = DynamicsModel(state_dim=d, action_dim=a_dim, config=mcfg, seed=0)
+    rng = np.random.default_rng(0)
+    lo, hi = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+    obs0, _ = env.reset(seed=0)
+    s = np.stack([env.observation_space.sample() for _ in range(512)]).astype(np.float32)
+    a = rng.uniform(lo, hi, (512, a_dim)).astype(np.float32)
+    model.train(s, a, s + 0.01 * rng.standard_normal(s.shape).astype(np.float32))
+    cands = rng.uniform(lo, hi, (args.population, args.horizon, a_dim))
+    pcfg = PlannerConfig(optimizer="rs", horizon=args.horizon, budget=args.budget, population=min(args.population, args.budget))
+    res: dict = {"env": args.env, "hidden": args.hidden, "horizon": args.horizon, "population": args.population,
+                 "budget": args.budget, "repeats": args.repeats}
+
+    t_batch = median_time(lambda: sequence_cost(model, task, obs0, cands, pcfg), args.repeats)
+    n_loop = args.loop_candidates
+    t_loop = median_time(lambda: [loop_cost(model, task, obs0, cands[i]) for i in range(n_loop)], max(1, args.repeats // 2))
+    res["batched_candidates_per_s"] = args.population / t_batch
+    res["loop_candidates_per_s"] = n_loop / t_loop
+    res["batched_over_loop"] = res["batched_candidates_per_s"] / res["loop_candidates_per_s"]
+    local = LocalPlanner(model=model, task=task, config=pcfg, lower=lo, upper=hi)
+    res["local_plan_ms"] = 1e3 * median_time(lambda: local.plan(obs0, None, rng), args.repeats)
+
+    ks = [int(k) for k in args.actors.split(",") if k]
+    if ks:
+        from distirl.actors.planner import PlannerPool
+        from distirl.actors.ray_backend import ensure_ray
+
+        ensure_ray(args.address)
+        for mode in ("shard", "restarts"):
+            for k in ks:
+                if mode == "restarts" and k < 2:
+                    continue
+                pool = PlannerPool(num_planners=k, mode=mode, env=args.env, env_kwargs={}, model_config=mcfg,
+                                   planner=pcfg if mode == "shard" else PlannerConfig(
+                                       optimizer="rs", horizon=args.horizon, budget=args.budget,
+                                       population=min(args.population, args.budget) // k),
+                                   lower=lo, upper=hi, state_dim=d, action_dim=a_dim, seed=0, cpus=0.5)
+                try:
+                    pool.set_weights(model.get_weights(), model.version)
+                    pool.plan(obs0, None, rng)                    # warm up the actors
+                    if mode == "shard":
+                        t = median_time(lambda: pool.score(obs0, cands), args.repeats)
+                        res[f"shard{k}_candidates_per_s"] = args.population / t
+                        res[f"shard{k}_over_batched"] = res[f"shard{k}_candidates_per_s"] / res["batched_candidates_per_s"]
+                    res[f"{mode}{k}_plan_ms"] = 1e3 * median_time(lambda: pool.plan(obs0, None, rng), args.repeats)
+                finally:
+                    pool.close()
+    print(json.dumps(res))
+    return res
+
+
+if __name__ == "__main__":
+    main()
