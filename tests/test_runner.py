@@ -6,10 +6,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from distirl.actors.runner import make_backend
 from distirl.cli import main, resolve_config
+from distirl.transport.channel import TrajectorySender
+from distirl.transport.wire import Message, encode
 
 TINY = ["--set", "run.total_env_steps=4096", "--set", "eval.episodes=2", "--set", "eval.every_updates=2",
         "--set", "learner.train_batch_size=1024", "--set", "eval.target_return=1e9"]
@@ -60,12 +63,21 @@ def test_ray_worker_killed_mid_run_rejoins(ray_session):
             backend.train_step()
             backend.broadcast()
         ray_session.kill(backend.workers[0], no_restart=False)
-        metrics = [backend.train_step() for _ in range(6) if backend.broadcast() is None]
-        assert backend.restarts >= 1
-        assert metrics[-1]["policy_version"] == 8
+        # a stranger on the queue: garbage and a header that lies about its frame size
+        intruder = TrajectorySender(backend.endpoint)
+        intruder.send_frames([b"garbage"])
+        intruder.send_frames(encode(Message("fragment", 9, 0, 0, {"obs": np.zeros(4, np.float32)}))[:1] + [b"x"])
+        intruder.close()
+        metrics = []
+        for _ in range(6):
+            metrics.append(backend.train_step())
+            backend.broadcast()
+        assert backend.restarts == 1
+        assert metrics[-1]["policy_version"] == 8  # training went on through the kill and the garbage
         stats = ray_session.get(backend.workers[0].stats.remote(), timeout=30)
         assert stats["restarted"] and stats["steps"] > 0  # the new incarnation sends again
-        assert metrics[-1]["dropped_messages"] == 0
+        assert metrics[-1]["dropped_messages"] == 2
+        assert metrics[-1]["rejected_bad_header"] == 1 and metrics[-1]["rejected_size_mismatch"] == 1
     finally:
         backend.close()
 
@@ -78,3 +90,23 @@ def test_ray_injected_env_fault_restarts_worker(ray_session, tmp_path):
     summary = json.loads((tmp_path / "cartpole-ppo" / "summary.json").read_text())
     assert summary["restarts"] == 1
     assert summary["env_steps"] >= 4096 and not summary["serial"]
+
+
+def test_learner_drops_fragments_older_than_max_policy_lag():
+    from dataclasses import replace
+
+    from distirl.actors.runner import backend_kwargs
+    from distirl.rl.learner import Learner
+    from distirl.rl.rollout import Sampler
+
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.max_policy_lag=1"])
+    learner_kwargs, sampler_kwargs = backend_kwargs(cfg, 1)
+    learner, sampler = Learner(**learner_kwargs), Sampler(**sampler_kwargs[0])
+    learner.version = 3
+    old, fresh = sampler.sample(), None
+    sampler.policy_version = 2
+    fresh = sampler.sample()
+    assert learner.add(replace(old, policy_version=1)) is False
+    assert learner.add(fresh) is True
+    assert learner.dropped_stale == 1 and learner.pending_steps == fresh.num_steps
+    assert learner.env_steps == old.num_steps + fresh.num_steps  # dropped data was still sampled

@@ -12,8 +12,11 @@ from distirl.transport.channel import TrajectoryReceiver, TransportConfig
 
 
 def bind_host(multi_node: bool) -> str:
-    """Loopback on one node; this node's IP when the cluster has several."""
-    return ray.util.get_node_ip_address() if multi_node else "127.0.0.1"
+    """Loopback on one node; on several, the address Ray itself uses for this node."""
+    if not multi_node:
+        return "127.0.0.1"
+    node_id = ray.get_runtime_context().get_node_id()
+    return next(n["NodeManagerAddress"] for n in ray.nodes() if n["NodeID"] == node_id)
 
 
 @ray.remote

@@ -36,9 +36,9 @@ class RayBackend:
                  step_timeout_s: float, address: str | None = None, fragments_per_version: int = 0,
                  lookahead: int = 1) -> None:
         ensure_ray(address)
-        alive = [n for n in ray.nodes() if n.get("Alive")]
+        self.multi_node = len([n for n in ray.nodes() if n.get("Alive")]) > 1
         self.learner = LearnerWorker.options(num_cpus=learner_cpus).remote(
-            learner_kwargs=learner_kwargs, transport=transport, multi_node=len(alive) > 1)
+            learner_kwargs=learner_kwargs, transport=transport, multi_node=self.multi_node)
         self.endpoint = ray.get(self.learner.endpoint.remote())
         if worker_cpus <= 0:
             worker_cpus = min(1.0, ray.cluster_resources().get("CPU", 1.0) / max(1, len(sampler_kwargs)))
