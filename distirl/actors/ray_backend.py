@@ -18,11 +18,11 @@ log = logging.getLogger(__name__)
 
 
 def ensure_ray(address: str | None) -> None:
-    """Join ``address`` (e.g. ``auto``) or start a local instance sized to this machine."""
+    """Join ``address`` (``auto`` or host:port) or, for None or ``local``, start a local instance."""
     if ray.is_initialized():
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    if address:
+    if address and address != "local":
         ray.init(address=address, log_to_driver=True)
     else:
         ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=True)
