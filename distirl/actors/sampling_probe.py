@@ -38,4 +38,5 @@ def system_sampling(cfg: Any, workers: int, seconds: float) -> dict[str, float]:
     return {"steps_per_s": got["steps"] / got["seconds"],
             "send_fraction": send_s / max(sample_s, 1e-9),
             "recv_decode_s_per_step": got["recv_decode_s"] / max(got["steps"], 1),
+            "learner_busy_fraction": got["recv_decode_s"] / got["seconds"],
             "sample_s_per_step": sample_s / max(steps_sampled, 1)}

@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     _, cfg = resolve_config(CONFIG)
     runs: dict[str, list[float]] = {k: [] for k in (
         "plain_loop", "sampler_1proc", "workers_1", "workers_2", "transport_fraction",
-        "wire_s_per_step", "send_fraction_w2", "ppo_workers_2")}
+        "wire_s_per_step", "send_fraction_w2", "learner_busy_w2", "ppo_workers_2")}
     for _ in range(args.repeats):
         runs["plain_loop"].append(plain_loop(cfg.env.id, args.seconds))
         runs["sampler_1proc"].append(sampler_loop(cfg.env, cfg.rollout, args.seconds))
@@ -123,6 +123,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             runs[f"workers_{w}"].append(r["steps_per_s"])
             if w == 2:
                 runs["send_fraction_w2"].append(r["send_fraction"])
+                runs["learner_busy_w2"].append(r["learner_busy_fraction"])
                 runs["transport_fraction"].append(wire / r["sample_s_per_step"])
         if not args.skip_ppo:
             runs["ppo_workers_2"].append(ppo_end_to_end(cfg, 2, args.ppo_steps))
