@@ -141,16 +141,17 @@ class VAIL:
             self.beta = beta_dual_update(self.beta, float(kl), cfg.i_c, cfg.alpha_beta)
             losses.append(float(loss.detach()))
             kls.append(float(kl))
-        return {"disc_loss": float(np.mean(losses)), "kl": float(np.mean(kls)), "beta": self.beta} | \
-            self.evaluate(policy, expert)
+        return self.evaluate(policy, expert) | {"disc_loss": float(np.mean(losses)), "kl": float(np.mean(kls)),
+                                                "beta": self.beta}
 
     @torch.no_grad()
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
-        """Expert and policy accuracies of D at the encoder means."""
-        lp = self.net(self.inputs(policy.obs, policy.actions), sample=False)[0]
-        le = self.net(self.inputs(expert.obs, expert.actions), sample=False)[0]
+        """Expert and policy accuracies of D at the encoder means, the mixture KL and beta."""
+        lp, mu_p, lv_p = self.net(self.inputs(policy.obs, policy.actions), sample=False)
+        le, mu_e, lv_e = self.net(self.inputs(expert.obs, expert.actions), sample=False)
         ea, pa = accuracies(lp, le)
-        return {"expert_acc": ea, "policy_acc": pa}
+        kl = 0.5 * (gaussian_kl_standard(mu_p, lv_p).mean() + gaussian_kl_standard(mu_e, lv_e).mean())
+        return {"expert_acc": ea, "policy_acc": pa, "kl": float(kl), "beta": self.beta}
 
     def state(self) -> dict[str, Any]:
         """Checkpointable state (beta included)."""

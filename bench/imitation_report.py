@@ -1,0 +1,100 @@
+"""Figures of imitation runs from their run folders: normalised scores, steps and wall time to 0.9,
+medians over seeds, and one learning-curve plot per group with expert and random lines.
+
+Reads each folder's metrics.csv and config.yaml (so it also covers runs stopped before they wrote
+summary.json); expert and random returns come from the demonstration file the run used.
+Usage: ``python bench/imitation_report.py --group gail-hopper runs/gail-hopper runs/gail-hopper-s1 ...
+[--group NAME DIR ...] [--out bench/figures]``; the last line printed is one JSON object.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import statistics
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from distirl.data.demos import load_demos, normalized_score
+from distirl.jobs.imitation import resolve_path
+
+
+def run_figures(folder: Path) -> dict[str, Any]:
+    """Scores of one run folder."""
+    cfg = yaml.safe_load((folder / "config.yaml").read_text())
+    demos = load_demos(resolve_path(cfg["imitation"]["demos"])).head(cfg["imitation"]["num_trajectories"] or 10**9)
+    expert, rand = float(demos.returns().mean()), float(demos.meta["random_return"])
+    rows = list(csv.DictReader((folder / "metrics.csv").open()))
+    evals = [(int(r["step"]), float(r["eval_return"]), float(r["wall_s"]) if r.get("wall_s") else math.nan)
+             for r in rows if r.get("eval_return")]
+    scores = [(s, normalized_score(e, rand, expert), w) for s, e, w in evals]
+    first = next(((s, w) for s, sc, w in scores if sc >= 0.9), (None, None))
+    last_steps = [sc for s, sc, _ in scores if s >= scores[-1][0] * 0.8] if scores else []
+    return {"folder": str(folder), "job": cfg["job"], "algorithm": cfg["learner"]["algorithm"], "seed": cfg["run"]["seed"],
+            "expert_return": expert, "random_return": rand, "env_steps": scores[-1][0] if scores else 0,
+            "steps_to_0.9": first[0], "wall_s_to_0.9": first[1],
+            "best_score": max(sc for _, sc, _ in scores) if scores else None,
+            "final_score": scores[-1][1] if scores else None,
+            "mean_score_last_20pct": statistics.mean(last_steps) if last_steps else None,
+            "curve": [(s, round(sc, 4)) for s, sc, _ in scores]}
+
+
+def plot_group(name: str, runs: list[dict[str, Any]], out: Path) -> Path:
+    """Normalised-score curves of a group's seeds with expert (1) and random (0) lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r in runs:
+        xs, ys = zip(*r["curve"]) if r["curve"] else ((), ())
+        ax.plot(xs, ys, label=f"seed {r['seed']}")
+    ax.axhline(1.0, ls="--", c="grey", lw=1)
+    ax.axhline(0.0, ls=":", c="grey", lw=1)
+    ax.axhline(0.9, ls="-.", c="green", lw=0.8)
+    x0 = min((r["curve"][0][0] for r in runs if r["curve"]), default=0)
+    ax.annotate(f"expert {runs[0]['expert_return']:.0f}", (x0, 1.01), fontsize=8, color="grey")
+    ax.annotate(f"random {runs[0]['random_return']:.0f}", (x0, 0.02), fontsize=8, color="grey")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("normalised score")
+    ax.set_title(name)
+    ax.legend()
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def median_or_none(values: list[Any]) -> Any:
+    """Median of the values, counting a run that never got there as infinitely late (None if most did not)."""
+    vals = sorted(math.inf if v is None else v for v in values)
+    m = statistics.median(vals) if vals else None
+    return None if m is None or math.isinf(m) else m
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--group", nargs="+", action="append", required=True, metavar="NAME_THEN_DIRS")
+    p.add_argument("--out", default="bench/figures")
+    args = p.parse_args()
+    report = {}
+    for name, *dirs in args.group:
+        runs = [run_figures(Path(d)) for d in dirs]
+        plot = plot_group(name, runs, Path(args.out))
+        report[name] = {"seeds": len(runs), "plot": str(plot),
+                        "median_steps_to_0.9": median_or_none([r["steps_to_0.9"] for r in runs]),
+                        "median_wall_s_to_0.9": median_or_none([r["wall_s_to_0.9"] for r in runs]),
+                        "median_best_score": statistics.median(r["best_score"] for r in runs),
+                        "median_mean_score_last_20pct": statistics.median(r["mean_score_last_20pct"] for r in runs),
+                        "runs": [{k: v for k, v in r.items() if k != "curve"} for r in runs]}
+    print(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main()
