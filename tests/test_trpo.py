@@ -132,7 +132,7 @@ def test_update_keeps_mean_kl_within_radius_and_improves_surrogate():
         new = pol.distribution(x)
         kl = torch.distributions.kl_divergence(old, new).sum(-1).mean().item()
     assert m["accepted"] == 1.0 and 0 < kl <= cfg.max_kl * (1 + 1e-4)
-    assert abs(kl - m["kl"]) < 1e-6
+    assert abs(kl - m["policy_kl"]) < 1e-6
     # the accepted step raises E[ratio * A_normalised]
     a = torch.as_tensor(adv)
     a = (a - a.mean()) / (a.std() + 1e-8)

@@ -256,7 +256,7 @@ class TRPO:
         with torch.no_grad():
             out["entropy"] = float(pol.entropy(pol.distribution(x)).mean())
         out["value_loss"] = fit_value(pol.critic, x, torch.as_tensor(batch.returns), cfg, self.optimizer, self.rng)
-        out.update(kl=kl, step_frac=frac, backtracks=float(backtracks), accepted=float(accepted))
+        out.update(policy_kl=kl, step_frac=frac, backtracks=float(backtracks), accepted=float(accepted))
         if not pol.discrete:
             out["log_std"] = float(pol.log_std.mean().item())
         return out
