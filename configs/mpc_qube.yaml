@@ -21,9 +21,10 @@ planner:
   population: 100
   replan_every: 1
   terminal_penalty: 1.0
+  safety_scale: 0.75
 train:
   random_episodes: 10
-  iterations: 4
+  iterations: 12
   episodes_per_iter: 1
   eval_episodes: 10
   heldout_episodes: 2

@@ -221,8 +221,8 @@ def test_prediction_errors_match_plain_loop():
 def test_sequence_cost_matches_one_candidate_loop():
     m = _small_model(1)
     task = PlanningTask(env_id="toy", reward=lambda o, a, o2: -(o2 ** 2).sum(axis=1) - 0.1 * (a ** 2).sum(axis=1),
-                        done=lambda o: np.abs(o[:, 0]) > 0.6)
-    cfg = PlannerConfig(horizon=5, budget=100, population=10, gamma=0.9, terminal_penalty=3.0)
+                        done=lambda o, scale=1.0: np.abs(o[:, 0]) > 0.75 * scale)
+    cfg = PlannerConfig(horizon=5, budget=100, population=10, gamma=0.9, terminal_penalty=3.0, safety_scale=0.8)
     rng = np.random.default_rng(10)
     obs0 = np.array([0.2, -0.1, 0.3], np.float32)
     acts = rng.uniform(-1, 1, (10, 5, 2))
@@ -233,7 +233,7 @@ def test_sequence_cost_matches_one_candidate_loop():
             s2 = m.predict(s.astype(np.float32), acts[p, t:t + 1]).astype(np.float64)
             if alive:
                 total -= 0.9 ** t * task.reward(s, acts[p, t:t + 1], s2)[0]
-                if task.done(s2)[0]:
+                if abs(s2[0, 0]) > 0.6:
                     total += 3.0
                     alive = False
             s = s2

@@ -39,6 +39,8 @@ class PlannerConfig:
     """Discount of predicted rewards inside the horizon."""
     terminal_penalty: float = 0.0
     """Cost added once when a predicted trajectory hits the task's termination test (rewards after it are 0)."""
+    safety_scale: float = 1.0
+    """The planner treats states outside the termination box shrunk by this factor as terminal (<= 1)."""
     uncertainty_penalty: float = 0.0
     """Cost per unit of ensemble spread (mean std of the predicted state) summed over the horizon."""
     sa: SAConfig = field(default_factory=SAConfig)
@@ -55,6 +57,8 @@ class PlannerConfig:
             raise ValueError(f"planner.population must be >= 1, got {self.population}")
         if not 1 <= self.replan_every <= self.horizon:
             raise ValueError(f"planner.replan_every must be in [1, horizon={self.horizon}], got {self.replan_every}")
+        if not 0 < self.safety_scale <= 1:
+            raise ValueError(f"planner.safety_scale must be in (0, 1], got {self.safety_scale}")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"planner.gamma must be in (0, 1], got {self.gamma}")
         self.optimizer_config()     # budget/population checks with the planner's key names
@@ -83,7 +87,7 @@ def sequence_cost(model: DynamicsModel, task: PlanningTask, obs0: np.ndarray, ac
         if config.uncertainty_penalty:
             cost += config.uncertainty_penalty * np.where(alive, spread.mean(dim=1).numpy(), 0.0)
         if task.done is not None:
-            died = alive & task.done(n_np.astype(np.float64))
+            died = alive & task.done(n_np.astype(np.float64), config.safety_scale)
             cost += config.terminal_penalty * died
             alive &= ~died
         s, s_np = s_next, n_np

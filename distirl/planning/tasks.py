@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-DoneFn = Callable[[np.ndarray], np.ndarray]
+DoneFn = Callable[..., np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -26,7 +26,8 @@ class PlanningTask:
     reward: RewardFn
     """``(obs (B, D), action (B, A), next_obs (B, D)) -> (B,)`` step reward."""
     done: DoneFn | None
-    """``obs (B, D) -> (B,)`` bool: the episode would end at this observation; None: never."""
+    """``(obs (B, D), scale=1.0) -> (B,)`` bool: the episode would end at this observation, with the
+    termination box shrunk by ``scale`` (< 1: a safety margin for planning); None: never."""
 
 
 def pendulum_reward(obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
@@ -36,26 +37,27 @@ def pendulum_reward(obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -
     return -(th ** 2 + 0.1 * obs[:, 2] ** 2 + 0.001 * u ** 2)
 
 
-def qube_done(obs: np.ndarray) -> np.ndarray:
+def qube_done(obs: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Qube leaves its state box: ``|th| > 2`` or a rate beyond (30, 40) rad/s (angles from cos and sin)."""
     from distirl.envs.quanser.qube import STATE_MAX
 
+    lim = scale * STATE_MAX
     th = np.arctan2(obs[:, 1], obs[:, 0])
-    return (np.abs(th) > STATE_MAX[0]) | (np.abs(obs[:, 4]) > STATE_MAX[2]) | (np.abs(obs[:, 5]) > STATE_MAX[3])
+    return (np.abs(th) > lim[0]) | (np.abs(obs[:, 4]) > lim[2]) | (np.abs(obs[:, 5]) > lim[3])
 
 
-def ball_balancer_done(obs: np.ndarray) -> np.ndarray:
+def ball_balancer_done(obs: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Ball balancer leaves its box: the positions (and filtered rates, a proxy of the true ones)."""
     from distirl.envs.quanser.ball_balancer import STATE_MAX
 
-    return np.any(np.abs(obs) > STATE_MAX, axis=1)
+    return np.any(np.abs(obs) > scale * STATE_MAX, axis=1)
 
 
-def cartpole_done(obs: np.ndarray) -> np.ndarray:
+def cartpole_done(obs: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Cart-pole reaches the end of its safe range, ``|x| > 0.407 - 0.1``."""
     from distirl.envs.quanser.cartpole import SAFE_RANGE, X_LIM
 
-    return np.abs(obs[:, 0]) > X_LIM - SAFE_RANGE
+    return np.abs(obs[:, 0]) > scale * (X_LIM - SAFE_RANGE)
 
 
 _DONE: dict[str, DoneFn] = {

@@ -1,0 +1,29 @@
+# Learned-dynamics MPC on the ball balancer (distirl/BallBalancer-v0, 250 Hz, 1000 steps, max return 1000).
+# Seed report's best MPC return: 597.5. Decisions at 50 Hz (action_repeat 5), horizon 0.4 s.
+# python launch.py --config configs/mpc_ballbalancer.yaml --set planner.optimizer=rs|sa|abc|cem
+job: mpc
+run:
+  name: ""
+  seed: 0
+env:
+  id: distirl/BallBalancer-v0
+  action_repeat: 5
+model:
+  hidden: 256
+  layers: 2
+  lr: 1.0e-3
+  batch_size: 512
+  epochs: 40
+planner:
+  optimizer: cem
+  horizon: 20
+  budget: 500
+  population: 100
+  replan_every: 1
+  terminal_penalty: 50.0
+train:
+  random_episodes: 10
+  iterations: 6
+  episodes_per_iter: 1
+  eval_episodes: 10
+  heldout_episodes: 2
