@@ -15,6 +15,12 @@ from distirl.planning.mpc import LocalPlanner, PlannerConfig, sequence_cost
 from distirl.planning.optimizers import OptResult, make_optimizer
 
 
+def start_ray(address: str | None) -> None:
+    """Join ``address`` (``local``: a new private instance) without a dashboard, unless Ray is up already."""
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+
+
 @ray.remote
 class PlannerWorker:
     """One planner process: the environment's planning task, a model copy and a local optimiser."""

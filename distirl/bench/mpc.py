@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
 
 import gymnasium as gym
@@ -80,12 +81,12 @@ def main(argv: list[str] | None = None) -> dict:
     local = LocalPlanner(model=model, task=task, config=pcfg, lower=lo, upper=hi)
     res["local_plan_ms"] = 1e3 * median_time(lambda: local.plan(obs0, None, rng), args.repeats)
 
+    print(json.dumps(res), file=sys.stderr, flush=True)         # the in-process figures, in case actors stall
     ks = [int(k) for k in args.actors.split(",") if k]
     if ks:
-        from distirl.actors.planner import PlannerPool
-        from distirl.actors.ray_backend import ensure_ray
+        from distirl.actors.planner import PlannerPool, start_ray
 
-        ensure_ray(args.address)
+        start_ray(args.address)
         for mode in ("shard", "restarts"):
             for k in ks:
                 if mode == "restarts" and k < 2:
