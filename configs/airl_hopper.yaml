@@ -1,5 +1,6 @@
 # AIRL with a state-only reward head g(s) and shaping h(s) on Hopper-v5 (PPO generator); the policy
-# is trained on the shaped f(s, a, s') = g(s) + gamma h(s') - h(s). 25 expert trajectories.
+# is trained on softplus(f), f(s, a, s') = g(s) + gamma h(s') - h(s): the signed f itself made the
+# policy fall at once on this terminating task (return ~4 after 80k steps). 25 expert trajectories.
 job: airl
 run:
   name: airl-hopper
@@ -35,7 +36,7 @@ airl:
   hidden: [64, 64]
   activation: relu
   gamma: 0.99
-  reward_form: f
+  reward_form: softplus_f
   minibatch_size: 512
   lr: 0.0003
 eval:

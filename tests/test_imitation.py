@@ -133,6 +133,10 @@ def test_airl_structured_discriminator_and_state_only_reward():
     r2 = airl.reward(expert.obs, -expert.actions, expert.next_obs, expert.done)
     np.testing.assert_array_equal(r1, r2)   # g(s) ignores the action
     assert r1.mean() > airl.reward(policy.obs, policy.actions, policy.next_obs, policy.done).mean()
+    soft = AIRL(obs_dim=3, act_dim=2, config=AIRLConfig(hidden=(32,), reward_form="softplus_f"), expert=expert)
+    f_soft = soft.f(expert.obs, expert.next_obs, expert.done).detach().numpy()
+    np.testing.assert_allclose(soft.reward(expert.obs, expert.actions, expert.next_obs, expert.done),
+                               np.log1p(np.exp(f_soft)), rtol=1e-5)
     with pytest.raises(ValueError, match="log_probs"):
         airl.update(Transitions(policy.obs, policy.actions, policy.next_obs, policy.done), expert)
 

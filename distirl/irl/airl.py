@@ -7,8 +7,10 @@ The discriminator has the structured form
 where g is the state-only reward approximator and h a potential-based shaping term, so its logit
 is ``f - log pi(a|s)``. Sign convention (the paper's, *opposite* to GAIL here): D is the probability
 that the transition came from the **expert**; the loss is BCE with expert label 1 and policy label 0.
-Rewards (larger = more expert-like): ``f`` = f(s, a, s') (the shaped reward, default) or ``g`` =
-g(s) (the recovered, disentangled reward). The policy's log-probabilities of both batches are needed
+Rewards (larger = more expert-like): ``f`` = f(s, a, s') (the shaped reward, default), ``g`` =
+g(s) (the recovered, disentangled reward), or ``softplus_f`` = log(1 + exp f) = -log(1 - D) at
+pi = 1 (always positive, like GAIL's -log D: on tasks that terminate, f and g, which take either
+sign, teach the policy to end episodes early once the discriminator wins). The policy's log-probabilities of both batches are needed
 at update time (``needs_log_probs``); the learner supplies them.
 """
 from __future__ import annotations
@@ -38,8 +40,8 @@ class AIRLConfig:
     """Adam step size."""
     minibatch_size: int = 0
     """Policy transitions per step; 0 = full batch."""
-    reward_form: Literal["f", "g"] = "f"
-    """Policy reward: the shaped f(s, a, s') or the state-only g(s)."""
+    reward_form: Literal["f", "g", "softplus_f"] = "f"
+    """Policy reward: the shaped f(s, a, s'), the state-only g(s), or softplus(f) (positive)."""
     normalize_reward: bool = False
     """Divide rewards by a running standard deviation."""
     obs_clip: float = 10.0
@@ -92,9 +94,11 @@ class AIRL:
 
     @torch.no_grad()
     def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
-        """f(s, a, s') or g(s) (per ``reward_form``), shape (B,)."""
+        """f(s, a, s'), g(s) or softplus(f) (per ``reward_form``), shape (B,)."""
         if self.config.reward_form == "g":
             r = self.g(self.norm(obs)).squeeze(-1)
+        elif self.config.reward_form == "softplus_f":
+            r = F.softplus(self.f(obs, next_obs, done))
         else:
             r = self.f(obs, next_obs, done)
         r = r.numpy().astype(np.float32)
