@@ -67,7 +67,7 @@ def test_app_svm_infeasibility_stops_or_drops_explicitly():
 def test_app_matches_expert_feature_expectations(method):
     mdp = objectworld(ObjectworldSpec(size=8, n_objects=8, seed=0))
     mu_E = feature_expectations(mdp, expert_policy(mdp, mdp.true_reward))
-    res = app_for(mdp, APPConfig(method=method, max_iterations=50, epsilon=1e-3)).fit(mu_E, mdp.features)
+    res = app_for(mdp, APPConfig(method=method, max_iterations=50, epsilon=1e-3, patience=0)).fit(mu_E, mdp.features)
     mus = np.stack(res.info["mus"], 1)
     # the reported mixture really reproduces mu_E to the reported error, recomputed here
     lam = res.info["mixture_weights"]
@@ -166,3 +166,14 @@ def test_deep_maxent_recovers_objectworld_reward_better_than_chance():
     assert reward_correlation(mdp.true_reward, res.reward) > 0.3
     random_evd = expected_value_difference(mdp, mdp.true_reward, np.random.default_rng(1).normal(size=64))
     assert expected_value_difference(mdp, mdp.true_reward, res.reward)["evd"] < 0.5 * random_evd["evd"]
+
+
+def test_app_stops_as_stalled_when_the_rl_step_repeats_itself():
+    mdp = objectworld(ObjectworldSpec(size=5, n_objects=5, seed=0))
+    mu_E = feature_expectations(mdp, expert_policy(mdp, mdp.true_reward))
+    fixed = np.eye(5)[np.zeros(25, dtype=int)]
+    app = ApprenticeshipLearning(APPConfig(method="max_margin", patience=3, max_iterations=40),
+                                 rl_step=lambda w: fixed, feature_expectations=lambda pi: feature_expectations(mdp, pi),
+                                 initial_policy=lambda rng: fixed)
+    res = app.fit(mu_E, mdp.features)
+    assert res.status == "stalled" and res.info["rl_steps"] <= 5

@@ -35,6 +35,9 @@ class APPConfig:
     """What to do when the QP is not solved."""
     seed: int = 0
     """Seed of the random initial policy pi^(0)."""
+    patience: int = 5
+    """Stop with status 'stalled' after this many iterations without the margin t decreasing
+    (the RL step keeps returning policies already in the set); 0 disables."""
 
     def __post_init__(self) -> None:
         if self.epsilon <= 0:
@@ -115,6 +118,7 @@ class ApprenticeshipLearning:
         history: list[dict] = []
         status, w, t = "max_iterations", np.zeros_like(mu_E), float("inf")
         dropped: list[int] = []
+        best_t, since_best = float("inf"), 0
         for i in range(1, cfg.max_iterations + 1):
             if cfg.method == "projection":
                 if i > 1:
@@ -137,6 +141,13 @@ class ApprenticeshipLearning:
             if t <= cfg.epsilon:
                 status = "converged"
                 break
+            if not np.isfinite(best_t) or t < best_t - 1e-9 * max(1.0, abs(best_t)):
+                best_t, since_best = t, 0
+            else:
+                since_best += 1
+                if cfg.patience and since_best >= cfg.patience:
+                    status = "stalled"
+                    break
             policies.append(self.rl_step(w))
             mus.append(self.mu(policies[-1]))
             active.append(len(mus) - 1)

@@ -104,6 +104,9 @@ class MountainCarSection:
     """APP: real-env rollouts per learner for Monte Carlo feature expectations (0 = exact on the model)."""
     eval_episodes: int = 100
     """Evaluation episodes on the real env."""
+    app_policy: Literal["closest", "last"] = "closest"
+    """APP's evaluated policy: the learner whose feature expectations are closest to the expert's
+    (Abbeel & Ng, sec. 3) or the VI policy of the last weights; both are reported."""
 
 
 @dataclass(frozen=True)
@@ -298,6 +301,13 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
     learn_s = time.perf_counter() - t1
     _log_history(folder, res)
     policy = optimal_policy(mdp, res.reward).argmax(axis=1)
+    extra: dict[str, Any] = {}
+    if cfg.job == "irl_app":
+        closest = res.info["policies"][res.info["closest_learner"]].argmax(axis=1)
+        other = mc.evaluate_table_policy(closest if m.app_policy == "last" else policy, m.eval_episodes,
+                                         seed=10_000 + cfg.run.seed)
+        extra[f"true_return_{'closest' if m.app_policy == 'last' else 'last'}"] = float(other.mean())
+        policy = closest if m.app_policy == "closest" else policy
     t2 = time.perf_counter()
     returns = mc.evaluate_table_policy(policy, m.eval_episodes, seed=10_000 + cfg.run.seed)
     eval_s = time.perf_counter() - t2
@@ -310,7 +320,7 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
                "eval_episodes": int(m.eval_episodes), "expert_return": float(expert.mean()),
                "n_demos": int(raw.shape[0]), "model_s": model_s, "learn_s": learn_s, "eval_s": eval_s,
                "model_transitions": int(counts.sum()), "status": res.status,
-               "evd": None, "evd_relative": None, "reward_correlation": None}
+               "evd": None, "evd_relative": None, "reward_correlation": None, **extra}
     if cfg.job == "irl_app":
         info = res.info or {}
         summary.update({k: info.get(k) for k in ("iterations", "rl_steps", "t", "feature_match_error")})
