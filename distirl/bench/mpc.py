@@ -34,12 +34,13 @@ def loop_cost(model: DynamicsModel, task, obs0: np.ndarray, seq: np.ndarray) -> 
     return total
 
 
-def median_time(fn, repeats: int) -> float:
+def median_time(fn, repeats: int, clock=time.perf_counter) -> float:
+    """Median seconds of ``fn()`` over ``repeats`` calls on ``clock`` (wall, or ``time.process_time``)."""
     out = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        out.append(time.perf_counter() - t0)
+        out.append(clock() - t0)
     return statistics.median(out)
 
 
@@ -78,6 +79,13 @@ def main(argv: list[str] | None = None) -> dict:
     res["batched_candidates_per_s"] = args.population / t_batch
     res["loop_candidates_per_s"] = n_loop / t_loop
     res["batched_over_loop"] = res["batched_candidates_per_s"] / res["loop_candidates_per_s"]
+    # CPU seconds of this process (one torch thread): the work itself, less exposed to a busy machine
+    cpu_batch = median_time(lambda: sequence_cost(model, task, obs0, cands, pcfg), args.repeats, time.process_time)
+    cpu_loop = median_time(lambda: [loop_cost(model, task, obs0, cands[i]) for i in range(n_loop)],
+                           max(1, args.repeats // 2), time.process_time)
+    res["batched_candidates_per_cpu_s"] = args.population / cpu_batch
+    res["loop_candidates_per_cpu_s"] = n_loop / cpu_loop
+    res["batched_over_loop_cpu"] = res["batched_candidates_per_cpu_s"] / res["loop_candidates_per_cpu_s"]
     local = LocalPlanner(model=model, task=task, config=pcfg, lower=lo, upper=hi)
     res["local_plan_ms"] = 1e3 * median_time(lambda: local.plan(obs0, None, rng), args.repeats)
 
