@@ -171,7 +171,7 @@ def test_deep_maxent_recovers_objectworld_reward_better_than_chance():
 def test_app_stops_as_stalled_when_the_rl_step_repeats_itself():
     mdp = objectworld(ObjectworldSpec(size=5, n_objects=5, seed=0))
     mu_E = feature_expectations(mdp, expert_policy(mdp, mdp.true_reward))
-    fixed = np.eye(5)[np.zeros(25, dtype=int)]
+    fixed = np.eye(5)[np.full(25, 4)]  # always stay: never the expert (ties break to action 0)
     app = ApprenticeshipLearning(APPConfig(method="max_margin", patience=3, max_iterations=40),
                                  rl_step=lambda w: fixed, feature_expectations=lambda pi: feature_expectations(mdp, pi),
                                  initial_policy=lambda rng: fixed)
