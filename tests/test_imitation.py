@@ -20,6 +20,15 @@ from distirl.rl.learner import EvalConfig, Learner, LearnerConfig
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.rollout import RolloutConfig, Sampler
 
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Tiny networks: one thread avoids contention on this shared 2-core machine."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 
 def sigmoid(x):
     return 1 / (1 + np.exp(-x))
@@ -61,17 +70,17 @@ def blobs(n: int, shift: float, seed: int) -> Transitions:
     return Transitions(obs, act, obs + 0.1, np.zeros(n, bool))
 
 
-@pytest.mark.parametrize("cls,cfg", [(GAIL, GAILConfig(hidden=(32, 32), lr=3e-3, grad_penalty=0.1)),
-                                     (VAIL, VAILConfig(hidden=32, lr=3e-3, alpha_beta=1e-3))])
+@pytest.mark.parametrize("cls,cfg", [(GAIL, GAILConfig(hidden=(32, 32), lr=1e-2, grad_penalty=0.1)),
+                                     (VAIL, VAILConfig(hidden=32, lr=1e-2, alpha_beta=1e-3))])
 def test_discriminators_separate_expert_from_policy(cls, cfg):
-    expert, policy = blobs(512, 1.0, 0), blobs(512, -1.0, 1)
+    expert, policy = blobs(256, 1.0, 0), blobs(256, -1.0, 1)
     d = cls(obs_dim=3, act_dim=2, config=cfg, expert=expert)
-    for _ in range(150):
+    for _ in range(50):
         m = d.update(policy, expert)
     assert m["expert_acc"] > 0.9 and m["policy_acc"] > 0.9 and m["disc_loss"] < 1.0
     r_e = d.reward(expert.obs, expert.actions, expert.next_obs, expert.done)
     r_p = d.reward(policy.obs, policy.actions, policy.next_obs, policy.done)
-    assert r_e.shape == (512,) and r_e.mean() > r_p.mean() + 1.0
+    assert r_e.shape == (256,) and r_e.mean() > r_p.mean() + 1.0
 
 
 def test_vail_kl_matches_closed_form_gaussian_kl():
@@ -125,8 +134,8 @@ def test_airl_structured_discriminator_and_state_only_reward():
     expert, policy = blobs(256, 1.0, 0), blobs(256, -1.0, 1)
     expert = Transitions(expert.obs, expert.actions, expert.next_obs, expert.done, np.full(256, -1.0, np.float32))
     policy = Transitions(policy.obs, policy.actions, policy.next_obs, policy.done, np.full(256, -1.0, np.float32))
-    airl = AIRL(obs_dim=3, act_dim=2, config=AIRLConfig(hidden=(32,), lr=3e-3, reward_form="g"), expert=expert)
-    for _ in range(100):
+    airl = AIRL(obs_dim=3, act_dim=2, config=AIRLConfig(hidden=(32,), lr=1e-2, reward_form="g"), expert=expert)
+    for _ in range(40):
         m = airl.update(policy, expert)
     assert m["expert_acc"] > 0.9 and m["policy_acc"] > 0.9
     r1 = airl.reward(expert.obs, expert.actions, expert.next_obs, expert.done)

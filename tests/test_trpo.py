@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.trpo import (TRPO, TRPOConfig, backtracking_line_search, conjugate_gradient,
                              fisher_vector_product, flat_params)
 from distirl.types import Batch
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Tiny networks: one thread avoids contention on this shared 2-core machine."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
 
 
 def test_conjugate_gradient_matches_numpy_solve():
