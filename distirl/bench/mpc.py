@@ -95,25 +95,49 @@ def main(argv: list[str] | None = None) -> dict:
         from distirl.actors.planner import PlannerPool, start_ray
 
         start_ray(args.address)
-        for mode in ("shard", "restarts"):
-            for k in ks:
-                if mode == "restarts" and k < 2:
-                    continue
-                pool = PlannerPool(num_planners=k, mode=mode, env=args.env, env_kwargs={}, model_config=mcfg,
-                                   planner=pcfg if mode == "shard" else PlannerConfig(
-                                       optimizer="rs", horizon=args.horizon, budget=args.budget,
-                                       population=min(args.population, args.budget) // k),
-                                   lower=lo, upper=hi, state_dim=d, action_dim=a_dim, seed=0, cpus=0.5)
-                try:
-                    pool.set_weights(model.get_weights(), model.version)
-                    pool.plan(obs0, None, rng)                    # warm up the actors
-                    if mode == "shard":
-                        t = median_time(lambda: pool.score(obs0, cands), args.repeats)
-                        res[f"shard{k}_candidates_per_s"] = args.population / t
-                        res[f"shard{k}_over_batched"] = res[f"shard{k}_candidates_per_s"] / res["batched_candidates_per_s"]
-                    res[f"{mode}{k}_plan_ms"] = 1e3 * median_time(lambda: pool.plan(obs0, None, rng), args.repeats)
-                finally:
-                    pool.close()
+        pools = {}
+        for k in ks:
+            pools[f"shard{k}"] = PlannerPool(num_planners=k, mode="shard", env=args.env, env_kwargs={},
+                                             model_config=mcfg, planner=pcfg, lower=lo, upper=hi, state_dim=d,
+                                             action_dim=a_dim, seed=0, cpus=0.5)
+        if max(ks) >= 2:
+            k = max(ks)
+            rcfg = PlannerConfig(optimizer="rs", horizon=args.horizon, budget=args.budget,
+                                 population=min(args.population, args.budget) // k)
+            pools[f"restarts{k}"] = PlannerPool(num_planners=k, mode="restarts", env=args.env, env_kwargs={},
+                                                model_config=mcfg, planner=rcfg, lower=lo, upper=hi, state_dim=d,
+                                                action_dim=a_dim, seed=0, cpus=0.5)
+        try:
+            for pool in pools.values():
+                pool.set_weights(model.get_weights(), model.version)
+                pool.plan(obs0, None, rng)                        # warm up the actors
+            # interleaved: every repeat times each path once, so all see the same machine load
+            times: dict[str, list[float]] = {}
+
+            def timed(key, fn):
+                t0 = time.perf_counter()
+                fn()
+                times.setdefault(key, []).append(time.perf_counter() - t0)
+
+            for _ in range(args.repeats):
+                timed("local_score", lambda: sequence_cost(model, task, obs0, cands, pcfg))
+                timed("local_plan", lambda: local.plan(obs0, None, rng))
+                for name, pool in pools.items():
+                    if name.startswith("shard"):
+                        timed(f"{name}_score", lambda: pool.score(obs0, cands))
+                    timed(f"{name}_plan", lambda: pool.plan(obs0, None, rng))
+            med = {k: statistics.median(v) for k, v in times.items()}
+            res["paired_local_candidates_per_s"] = args.population / med["local_score"]
+            res["paired_local_plan_ms"] = 1e3 * med["local_plan"]
+            for name in pools:
+                if name.startswith("shard"):
+                    res[f"{name}_candidates_per_s"] = args.population / med[f"{name}_score"]
+                    res[f"{name}_over_local"] = med["local_score"] / med[f"{name}_score"]
+                res[f"{name}_plan_ms"] = 1e3 * med[f"{name}_plan"]
+                res[f"{name}_plan_over_local"] = med[f"{name}_plan"] / med["local_plan"]
+        finally:
+            for pool in pools.values():
+                pool.close()
     print(json.dumps(res))
     return res
 
