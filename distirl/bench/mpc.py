@@ -99,14 +99,14 @@ def main(argv: list[str] | None = None) -> dict:
         for k in ks:
             pools[f"shard{k}"] = PlannerPool(num_planners=k, mode="shard", env=args.env, env_kwargs={},
                                              model_config=mcfg, planner=pcfg, lower=lo, upper=hi, state_dim=d,
-                                             action_dim=a_dim, seed=0, cpus=0.5)
+                                             action_dim=a_dim, seed=0, cpus=0.25)
         if max(ks) >= 2:
             k = max(ks)
             rcfg = PlannerConfig(optimizer="rs", horizon=args.horizon, budget=args.budget,
                                  population=min(args.population, args.budget) // k)
             pools[f"restarts{k}"] = PlannerPool(num_planners=k, mode="restarts", env=args.env, env_kwargs={},
                                                 model_config=mcfg, planner=rcfg, lower=lo, upper=hi, state_dim=d,
-                                                action_dim=a_dim, seed=0, cpus=0.5)
+                                                action_dim=a_dim, seed=0, cpus=0.25)
         try:
             for pool in pools.values():
                 pool.set_weights(model.get_weights(), model.version)
