@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 
 from distirl.cli import main, resolve_config
 from distirl.config import ConfigError, apply_overrides, parse_override
@@ -14,7 +15,7 @@ CONFIGS = sorted(Path("configs").glob("*.yaml"))
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
 def test_every_shipped_config_resolves(path):
     job, cfg = resolve_config(path)
-    assert cfg.job == path.read_text().split("job:")[1].split()[0]
+    assert cfg.job == yaml.safe_load(path.read_text())["job"]
 
 
 def write(tmp_path, text: str) -> Path:
