@@ -25,7 +25,8 @@ def ensure_ray(address: str | None) -> None:
     if address and address != "local":
         ray.init(address=address, log_to_driver=True)
     else:
-        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=True)
+        # address="local" always starts a new instance, even when a `ray start` cluster is running
+        ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=True)
 
 
 class RayBackend:

@@ -164,7 +164,7 @@ def run_trial(config: dict[str, Any], *, base: str, fixed: list[str], trials_dir
     from distirl.cli import run_training, train_parser
 
     trial_id = tune.get_context().get_trial_id()
-    sets = fixed + [override_text(k, v) for k, v in config.items()] + [f"run.name={trial_id}"]
+    sets = fixed + [override_text(k, v) for k, v in config.items()] + [override_text("run.name", str(trial_id))]
     argv = ["--config", base, "--out", trials_dir, "--no-progress"]
     for text in sets:
         argv += ["--set", text]
