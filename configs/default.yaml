@@ -1,9 +1,12 @@
-# The default job (`python launch.py --workers 2`): PPO on InvertedPendulum-v5 with 2 rollout workers.
-job: ppo
+# The default job (`python launch.py --workers 2`): GAIL with a PPO generator on InvertedPendulum-v5 from
+# the 25 shipped expert trajectories, stopping at normalised score 0.9. A check of the whole imitation
+# pipeline (rollout workers, queue, learner with discriminator); on this task surviving is the task, so
+# the positive -log D reward makes it easy. configs/ppo_inverted_pendulum.yaml is the plain-PPO job.
+job: gail
 run:
   name: ""
   total_env_steps: 500000
-  max_wall_s: 290
+  max_wall_s: 580
 env:
   id: InvertedPendulum-v5
   num_envs: 8
@@ -12,6 +15,7 @@ rollout:
 learner:
   train_batch_size: 4096
   max_policy_lag: 1
+  disc_updates: 1
 ppo:
   lr: 0.0003
   epochs: 10
@@ -19,9 +23,17 @@ ppo:
   gamma: 0.99
   lam: 0.95
   clip: 0.2
+  vf_clip: 0.0
+imitation:
+  demos: data/demos/invertedpendulum-v5.npz
+  num_trajectories: 25
+  target_score: 0.9
+gail:
+  hidden: [100, 100]
+  reward_form: neg_log_d
+  minibatch_size: 512
 eval:
   every_updates: 3
   episodes: 10
-  target_return: 1000
 workers:
   num_workers: 2
