@@ -126,7 +126,7 @@ class RunFolder:
                 drawn = True
         for label, value in (hlines or {}).items():
             ax.axhline(value, linestyle="--", color="grey", linewidth=1)
-            ax.annotate(label, (0, value), fontsize=8, color="grey")
+            ax.annotate(label, (0.01, value), xycoords=("axes fraction", "data"), fontsize=8, color="grey")
         ax.set_xlabel(x)
         ax.set_title(title or self.path.name)
         if drawn:
