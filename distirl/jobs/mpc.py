@@ -52,7 +52,7 @@ class PlannerActorsConfig:
     """Where candidates are scored: this process, or K PlannerWorker actors."""
 
     num_planners: int = 0
-    """PlannerWorker actors K; 0 scores in this process (the measured default, see bench/mpc.md)."""
+    """PlannerWorker actors K; 0 scores in this process (the measured default, see BENCHMARKS.md)."""
     mode: Literal["shard", "restarts"] = "shard"
     """``shard``: each actor scores a slice of every population; ``restarts``: each runs the optimiser
     on budget / K with its own seed and the best result wins."""
