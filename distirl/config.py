@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Mapping, TypeVar, get_args, get_origin, get_type_hints
 
@@ -199,19 +199,12 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def replace(obj: T, **changes: Any) -> T:
-    """``dataclasses.replace`` under a name that reads well at call sites."""
-    return dataclasses.replace(obj, **changes)
-
-
 __all__ = [
     "ConfigError",
     "RunConfig",
     "apply_overrides",
     "build",
-    "field",
     "load_yaml",
     "parse_override",
-    "replace",
     "to_dict",
 ]
