@@ -16,7 +16,7 @@ import torch
 from distirl.config import ConfigError, RunConfig
 from distirl.jobs import Job, JobContext
 from distirl.planning.dynamics import DynamicsConfig, DynamicsModel, prediction_errors
-from distirl.planning.loop import MBRLConfig, ModelBasedRL, as_pairs
+from distirl.planning.loop import Episode, LocalCollector, MBRLConfig, ModelBasedRL, as_pairs
 from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig, check_action_bounds
 from distirl.planning.tasks import make_task
 
@@ -49,8 +49,14 @@ class MPCEnvConfig:
 
 @dataclass(frozen=True)
 class PlannerActorsConfig:
-    """Where candidates are scored: this process, or K PlannerWorker actors."""
+    """Where episodes run (this process or rollout workers) and where candidates are scored (this process or
+    K PlannerWorker actors)."""
 
+    rollout_workers: int = 0
+    """EpisodeWorker actors that run the random and MPC episodes in parallel and ship them over the ZeroMQ queue,
+    each planning in its own process; 0 runs episodes in this process."""
+    collector_cpus: float = 1.0
+    """CPUs reserved per rollout worker."""
     num_planners: int = 0
     """PlannerWorker actors K; 0 scores in this process (the measured default, see BENCHMARKS.md)."""
     mode: Literal["shard", "restarts"] = "shard"
@@ -58,6 +64,13 @@ class PlannerActorsConfig:
     on budget / K with its own seed and the best result wins."""
     planner_cpus: float = 1.0
     """CPUs reserved per actor."""
+
+    def __post_init__(self) -> None:
+        if self.rollout_workers < 0 or self.num_planners < 0:
+            raise ValueError("actors.rollout_workers and actors.num_planners must be >= 0")
+        if self.rollout_workers and self.num_planners:
+            raise ValueError("actors.rollout_workers and actors.num_planners cannot both be > 0: rollout workers "
+                             "plan in their own processes")
 
 
 @dataclass(frozen=True)
@@ -82,12 +95,17 @@ class MPCJobConfig:
     """Torch intra-op threads in this process."""
 
 
-def make_env(cfg: MPCEnvConfig) -> gym.Env:
-    """The environment of ``cfg``."""
+def env_kwargs(cfg: MPCEnvConfig) -> dict[str, Any]:
+    """Keyword arguments for ``gymnasium.make(cfg.id, ...)``, the time-limit override included."""
     kwargs = dict(cfg.kwargs)
     if cfg.max_episode_steps:
         kwargs["max_episode_steps"] = cfg.max_episode_steps
-    return gym.make(cfg.id, **kwargs)
+    return kwargs
+
+
+def make_env(cfg: MPCEnvConfig) -> gym.Env:
+    """The environment of ``cfg``."""
+    return gym.make(cfg.id, **env_kwargs(cfg))
 
 
 def planner_bounds(cfg: MPCEnvConfig, space: gym.spaces.Box) -> tuple[np.ndarray, np.ndarray]:
@@ -120,48 +138,51 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
         raise ConfigError(str(exc)) from None
     obs_dim, act_dim = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
     model = DynamicsModel(state_dim=obs_dim, action_dim=act_dim, config=cfg.model, seed=cfg.run.seed)
-    pool = None
-    if cfg.actors.num_planners > 0:
-        from distirl.actors.planner import PlannerPool
+    pool, closers = None, []
+    if cfg.actors.rollout_workers > 0:
+        from distirl.actors.mbrl_collector import RayCollector
 
-        pool = PlannerPool(num_planners=cfg.actors.num_planners, mode=cfg.actors.mode, env=cfg.env.id,
-                           env_kwargs=cfg.env.kwargs, model_config=cfg.model, planner=cfg.planner, lower=lo,
-                           upper=hi, state_dim=obs_dim, action_dim=act_dim, seed=cfg.run.seed,
-                           cpus=cfg.actors.planner_cpus, address=ctx.address)
-        planner = pool
+        collector = RayCollector(num_workers=cfg.actors.rollout_workers, env_id=cfg.env.id,
+                                 env_kwargs=env_kwargs(cfg.env), action_repeat=cfg.env.action_repeat,
+                                 model_config=cfg.model, planner=cfg.planner, lower=lo, upper=hi,
+                                 cpus=cfg.actors.collector_cpus, address=ctx.address)
+        closers.append(collector.close)
     else:
-        planner = LocalPlanner(model=model, task=task, config=cfg.planner, lower=lo, upper=hi)
-    controller = MPCController(planner=planner, config=cfg.planner, seed=cfg.run.seed)
+        if cfg.actors.num_planners > 0:
+            from distirl.actors.planner import PlannerPool
+
+            pool = PlannerPool(num_planners=cfg.actors.num_planners, mode=cfg.actors.mode, env=cfg.env.id,
+                               env_kwargs=cfg.env.kwargs, model_config=cfg.model, planner=cfg.planner, lower=lo,
+                               upper=hi, state_dim=obs_dim, action_dim=act_dim, seed=cfg.run.seed,
+                               cpus=cfg.actors.planner_cpus, address=ctx.address)
+            closers.append(pool.close)
+        planner = pool or LocalPlanner(model=model, task=task, config=cfg.planner, lower=lo, upper=hi)
+        controller = MPCController(planner=planner, config=cfg.planner, seed=cfg.run.seed)
+        collector = LocalCollector(env=env, controller=controller, action_repeat=cfg.env.action_repeat)
     on_trained = (lambda m: pool.set_weights(m.get_weights(), m.version)) if pool is not None else None
-    mbrl = ModelBasedRL(env=env, model=model, controller=controller, config=cfg.train,
-                        action_repeat=cfg.env.action_repeat, seed=cfg.run.seed, on_trained=on_trained)
+    mbrl = ModelBasedRL(collector=collector, model=model, config=cfg.train, seed=cfg.run.seed,
+                        on_trained=on_trained)
     h_err = cfg.train.error_horizon or cfg.planner.horizon
     t_start = time.perf_counter()
     try:
         row = mbrl.collect_random()
         folder.log(mbrl.env_steps, row)
         for it in range(cfg.train.iterations):
-            n_plans = len(controller.plan_ms)
             row = mbrl.iteration()
             row["iteration"] = it + 1
-            row["plan_ms"] = float(np.mean(controller.plan_ms[n_plans:])) if len(controller.plan_ms) > n_plans else 0.0
             if mbrl.heldout:
                 row.update(prediction_errors(model, as_pairs(mbrl.heldout), h_err))
             folder.log(mbrl.env_steps, row)
         if cfg.train.iterations == 0:
             mbrl.train_model()
-        plans_before, evals_before = len(controller.plan_ms), controller.evaluations
         decisions_before = sum(len(e.actions) for e in mbrl.data.episodes)
         t_eval = time.perf_counter()
         episodes = mbrl.evaluate(base_seed=10_000_000 + 1000 * cfg.run.seed)
         eval_s = time.perf_counter() - t_eval
     finally:
-        if pool is not None:
-            pool.close()
+        for close in closers:
+            close()
     returns = np.array([e.ret for e in episodes])
-    decisions = sum(int(e.actions.shape[0]) for e in episodes)
-    plan_ms = np.array(controller.plan_ms[plans_before:])
-    evals = controller.evaluations - evals_before
     err_heldout = prediction_errors(model, as_pairs(mbrl.heldout), h_err) if mbrl.heldout else {}
     err_eval = prediction_errors(model, as_pairs(episodes), h_err)
     folder.log(mbrl.env_steps, {"eval_return_mean": float(returns.mean()), "eval_return_std": float(returns.std())})
@@ -177,10 +198,7 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
         "eval_terminated": int(sum(e.terminated for e in episodes)),
         "env_steps": int(mbrl.env_steps),
         "eval_env_steps": int(sum(e.env_steps for e in episodes)),
-        "planning_ms_per_step": float(plan_ms.sum() / max(decisions, 1)),
-        "planning_ms_per_plan_median": float(np.median(plan_ms)) if plan_ms.size else 0.0,
-        "candidates_per_s": float(evals / max(plan_ms.sum() / 1e3, 1e-9)),
-        "evaluations_per_plan": float(evals / max(plan_ms.size, 1)),
+        **planning_stats(episodes),
         "eval_wall_s": float(eval_s),
         "train_wall_s": float(t_eval - t_start),
         "model_one_step_mse": err_heldout.get("one_step_mse", err_eval["one_step_mse"]),
@@ -190,10 +208,21 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
         "train_transitions": len(mbrl.data),
         "decisions_before_eval": decisions_before,
         "planner_actors": cfg.actors.num_planners,
+        "rollout_workers": cfg.actors.rollout_workers,
     }
     if cfg.env.id.startswith("distirl/CartpoleSwing"):
         summary["cartpole_held_upright_episodes"] = cartpole_held(episodes, cfg.env.action_repeat)
     return summary
+
+
+def planning_stats(episodes: list[Episode]) -> dict[str, float]:
+    """Planning cost over ``episodes``: ms per decision step and per plan, candidates per second of planning."""
+    ms = sum(e.plan_ms for e in episodes)
+    plans = sum(e.plans for e in episodes)
+    evals = sum(e.evaluations for e in episodes)
+    decisions = sum(int(e.actions.shape[0]) for e in episodes)
+    return {"planning_ms_per_step": ms / max(decisions, 1), "planning_ms_per_plan": ms / max(plans, 1),
+            "candidates_per_s": evals / max(ms / 1e3, 1e-9), "evaluations_per_plan": evals / max(plans, 1)}
 
 
 def cartpole_held(episodes: list, action_repeat: int, tol: float = 0.2) -> int:

@@ -1,14 +1,19 @@
 """Model-based RL data aggregation (Nagabandi et al. 2018, Algorithm 1; the seed's Algorithm 1):
 random-action rollouts D_RAND, then repeatedly train f_theta on D_RAND + D_RL and add the MPC
-controller's own rollouts to D_RL. Serial, in-process collection.
+controller's own rollouts to D_RL.
+
+Episodes come from a :class:`Collector`: :class:`LocalCollector` runs them in this process; the Ray
+collector (``distirl.actors.mbrl_collector``) runs them on rollout workers that ship them over the ZeroMQ
+queue. Each episode's randomness (reset, random actions, the planner's draws) comes from its own seed, so both
+collectors give the same episodes from the same model.
 
 A decision step holds one action for ``action_repeat`` environment steps; the model learns those
 coarse transitions (the control-rate reduction keeps horizons in seconds affordable at 250-500 Hz).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Callable
+from dataclasses import dataclass, replace
+from typing import Callable, Literal, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -28,10 +33,21 @@ class Episode:
     """Environment steps taken."""
     terminated: bool
     """Ended by the environment's termination (not the time limit)."""
+    seed: int = -1
+    """The episode's seed (reset, random actions, planner draws)."""
+    plan_ms: float = 0.0
+    """Wall milliseconds spent planning in this episode (0 for random actions)."""
+    plans: int = 0
+    """Plans made in this episode."""
+    evaluations: int = 0
+    """Candidate sequences scored in this episode."""
 
     def __post_init__(self) -> None:
         if self.obs.ndim != 2 or self.actions.ndim != 2 or self.obs.shape[0] != self.actions.shape[0] + 1:
             raise ValueError(f"episode: obs {self.obs.shape} must have one row more than actions {self.actions.shape}")
+        if self.plan_ms < 0 or self.plans < 0 or self.evaluations < 0 or self.env_steps < self.actions.shape[0]:
+            raise ValueError(f"episode: negative counters or env_steps {self.env_steps} < decisions "
+                             f"{self.actions.shape[0]}")
 
 
 ActFn = Callable[[np.ndarray], np.ndarray]
@@ -57,12 +73,51 @@ def run_episode(env: gym.Env, act: ActFn, *, seed: int, action_repeat: int = 1) 
             obs_list.append(np.asarray(obs, np.float32))
             act_list.append(a)
     acts = np.stack(act_list) if act_list else np.zeros((0, env.action_space.shape[0]), np.float32)
-    return Episode(obs=np.stack(obs_list), actions=acts, ret=ret, env_steps=steps, terminated=terminated)
+    return Episode(obs=np.stack(obs_list), actions=acts, ret=ret, env_steps=steps, terminated=terminated, seed=seed)
 
 
 def uniform_policy(low: np.ndarray, high: np.ndarray, rng: np.random.Generator) -> ActFn:
     """Actions drawn uniformly in ``[low, high]`` (D_RAND)."""
     return lambda obs: rng.uniform(low, high).astype(np.float32)
+
+
+Policy = Literal["random", "mpc"]
+
+
+class Collector(Protocol):
+    """Runs episodes of the uniform-random policy or of the MPC controller on the current model."""
+
+    def set_model(self, model) -> None:
+        """Adopt the trained model (its weights and version) for the next ``mpc`` episodes."""
+
+    def collect(self, policy: Policy, seeds: list[int]) -> list[Episode]:
+        """One episode per seed, returned in the order of ``seeds``."""
+
+
+class LocalCollector:
+    """Episodes in this process, one after another, with the caller's controller (which holds the model)."""
+
+    def __init__(self, *, env: gym.Env, controller, action_repeat: int) -> None:
+        self.env, self.controller, self.action_repeat = env, controller, action_repeat
+
+    def set_model(self, model) -> None:
+        """Nothing to do: the controller's planner scores with the caller's model object."""
+
+    def collect(self, policy: Policy, seeds: list[int]) -> list[Episode]:
+        """Run the episodes here; planning counters come from the controller."""
+        return [self._one(policy, s) for s in seeds]
+
+    def _one(self, policy: Policy, seed: int) -> Episode:
+        space = self.env.action_space
+        if policy == "random":
+            act = uniform_policy(space.low, space.high, np.random.default_rng([seed, 1]))
+            return run_episode(self.env, act, seed=seed, action_repeat=self.action_repeat)
+        ctl = self.controller
+        ctl.reset(seed=seed)
+        plans, evals = len(ctl.plan_ms), ctl.evaluations
+        ep = run_episode(self.env, ctl.act, seed=seed, action_repeat=self.action_repeat)
+        return replace(ep, plan_ms=float(sum(ctl.plan_ms[plans:])), plans=len(ctl.plan_ms) - plans,
+                       evaluations=ctl.evaluations - evals)
 
 
 class TransitionData:
@@ -120,63 +175,54 @@ def as_pairs(episodes: list[Episode]) -> list[tuple[np.ndarray, np.ndarray]]:
 
 class ModelBasedRL:
     """Algorithm 1 as a plain object: :meth:`collect_random`, then :meth:`iteration` repeatedly, then
-    :meth:`evaluate`. ``controller`` acts with the current model (the caller refreshes planner actors in
-    ``on_trained``)."""
+    :meth:`evaluate`. The collector runs the episodes; after each fit it gets the model (it refreshes remote
+    copies), and ``on_trained`` is called too (planner actors)."""
 
-    def __init__(self, *, env: gym.Env, model, controller, config: MBRLConfig, action_repeat: int, seed: int,
+    def __init__(self, *, collector: Collector, model, config: MBRLConfig, seed: int,
                  on_trained: Callable[[object], None] | None = None) -> None:
-        self.env, self.model, self.controller, self.config = env, model, controller, config
-        self.action_repeat, self.seed = action_repeat, seed
+        self.collector, self.model, self.config, self.seed = collector, model, config, seed
         self.on_trained = on_trained
         self.data = TransitionData()
         self.heldout: list[Episode] = []
         self.env_steps = 0
-        self.rng = np.random.default_rng(seed)
         self._episode_seed = seed * 100_003
 
-    def _seed(self) -> int:
-        self._episode_seed += 1
-        return self._episode_seed
+    def _seeds(self, n: int) -> list[int]:
+        first = self._episode_seed + 1
+        self._episode_seed += n
+        return list(range(first, first + n))
 
     def collect_random(self) -> dict[str, float]:
         """D_RAND (and the held-out random episodes, which are not trained on)."""
-        space = self.env.action_space
-        pol = uniform_policy(space.low, space.high, self.rng)
-        rets = []
-        for i in range(self.config.random_episodes + self.config.heldout_episodes):
-            ep = run_episode(self.env, pol, seed=self._seed(), action_repeat=self.action_repeat)
-            if i < self.config.random_episodes:
-                self.data.add(ep)
-                self.env_steps += ep.env_steps
-                rets.append(ep.ret)
-            else:
-                self.heldout.append(ep)
-        return {"random_return": float(np.mean(rets)), "env_steps": self.env_steps}
+        n = self.config.random_episodes
+        eps = self.collector.collect("random", self._seeds(n + self.config.heldout_episodes))
+        for ep in eps[:n]:
+            self.data.add(ep)
+            self.env_steps += ep.env_steps
+        self.heldout.extend(eps[n:])
+        return {"random_return": float(np.mean([e.ret for e in eps[:n]])), "env_steps": self.env_steps}
 
     def train_model(self) -> float:
-        """Fit the model on D_RAND + D_RL; returns the final training loss."""
+        """Fit the model on D_RAND + D_RL and hand it to the collector; returns the final training loss."""
         loss = self.model.train(*self.data.arrays())
+        self.collector.set_model(self.model)
         if self.on_trained is not None:
             self.on_trained(self.model)
         return loss
 
-    def run_controller(self, seed: int) -> Episode:
-        """One episode of the MPC controller."""
-        self.controller.reset()
-        return run_episode(self.env, self.controller.act, seed=seed, action_repeat=self.action_repeat)
-
     def iteration(self) -> dict[str, float]:
         """Train, then add ``episodes_per_iter`` controller episodes to D_RL."""
         loss = self.train_model()
-        rets = []
-        for _ in range(self.config.episodes_per_iter):
-            ep = self.run_controller(self._seed())
+        eps = self.collector.collect("mpc", self._seeds(self.config.episodes_per_iter))
+        for ep in eps:
             self.data.add(ep)
             self.env_steps += ep.env_steps
-            rets.append(ep.ret)
-        return {"train_loss": loss, "mpc_return": float(np.mean(rets)) if rets else float("nan"),
-                "env_steps": self.env_steps, "transitions": len(self.data)}
+        row = {"train_loss": loss, "mpc_return": float(np.mean([e.ret for e in eps])) if eps else float("nan"),
+               "env_steps": self.env_steps, "transitions": len(self.data)}
+        if eps:
+            row["plan_ms"] = sum(e.plan_ms for e in eps) / max(sum(e.plans for e in eps), 1)
+        return row
 
     def evaluate(self, base_seed: int) -> list[Episode]:
         """``eval_episodes`` controller episodes with the current model (seeds ``base_seed + i``)."""
-        return [self.run_controller(base_seed + i) for i in range(self.config.eval_episodes)]
+        return self.collector.collect("mpc", [base_seed + i for i in range(self.config.eval_episodes)])

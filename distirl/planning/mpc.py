@@ -140,8 +140,10 @@ class MPCController:
         self.evaluations = 0
         self.reset()
 
-    def reset(self) -> None:
-        """Forget the current plan (episode start)."""
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the current plan (episode start); a ``seed`` restarts the planner's random draws from it."""
+        if seed is not None:
+            self.rng = np.random.default_rng([seed, 2])
         self._plan: np.ndarray | None = None
         self._index = 0
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 from collections import Counter
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import zmq
 
@@ -67,7 +68,11 @@ class TrajectorySender:
 
     def send(self, fragment: Fragment) -> int:
         """Send one fragment (blocks while the queue is full); returns the bytes sent."""
-        frames = encode(fragment_message(fragment))
+        return self.send_message(fragment_message(fragment))
+
+    def send_message(self, message: Message) -> int:
+        """Send any wire message (blocks while the queue is full); returns the bytes sent."""
+        frames = encode(message)
         self._sock.send_multipart(frames, copy=False)
         return sum(len(memoryview(f)) for f in frames)
 
@@ -81,17 +86,20 @@ class TrajectorySender:
 
 
 class FrameDecoder:
-    """Frames -> fragments; malformed messages are counted by reason and logged once per reason."""
+    """Frames -> fragments (or what ``parse`` makes of a message); malformed messages are counted by reason and
+    logged once per reason. ``parse`` raises :class:`WireError` for a message that is not what it expects."""
 
-    def __init__(self, max_message_bytes: int = DEFAULT_MAX_BYTES) -> None:
+    def __init__(self, max_message_bytes: int = DEFAULT_MAX_BYTES,
+                 parse: Callable[[Message], Any] = message_fragment) -> None:
         self._max_bytes = max_message_bytes
+        self._parse = parse
         self.rejected: Counter[str] = Counter()
         self.received = 0
 
-    def accept(self, frames: list) -> Fragment | None:
+    def accept(self, frames: list) -> Any | None:
         """The fragment in ``frames``, or None after counting and logging the rejection."""
         try:
-            fragment = message_fragment(decode(frames, max_bytes=self._max_bytes))
+            fragment = self._parse(decode(frames, max_bytes=self._max_bytes))
         except WireError as exc:
             if self.rejected[exc.reason] == 0:
                 log.warning("rejected a malformed message (%s); further ones are only counted", exc)
@@ -107,9 +115,10 @@ class FrameDecoder:
 
 
 class TrajectoryReceiver:
-    """PULL socket of the learner; binds a free port and decodes what arrives."""
+    """PULL socket of the learner; binds a free port and decodes what arrives (fragments, or ``parse``'s type)."""
 
-    def __init__(self, host: str = "127.0.0.1", config: TransportConfig = TransportConfig()) -> None:
+    def __init__(self, host: str = "127.0.0.1", config: TransportConfig = TransportConfig(),
+                 parse: Callable[[Message], Any] = message_fragment) -> None:
         self._ctx = zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.PULL)
         self._sock.setsockopt(zmq.RCVHWM, config.rcvhwm)
@@ -117,15 +126,15 @@ class TrajectoryReceiver:
         self._sock.setsockopt(zmq.MAXMSGSIZE, config.max_message_bytes)
         port = self._sock.bind_to_random_port(f"tcp://{host}")
         self.endpoint = f"tcp://{host}:{port}"
-        self.decoder = FrameDecoder(config.max_message_bytes)
+        self.decoder = FrameDecoder(config.max_message_bytes, parse)
         self.bytes_received = 0
 
     def poll(self, timeout_ms: int) -> bool:
         """True when a message is waiting (within ``timeout_ms``)."""
         return bool(self._sock.poll(timeout_ms))
 
-    def recv(self, timeout_ms: int) -> Fragment | None:
-        """The next valid fragment, or None when nothing valid arrived within ``timeout_ms``."""
+    def recv(self, timeout_ms: int) -> Any | None:
+        """The next valid fragment (or parsed message), or None when nothing valid arrived within ``timeout_ms``."""
         if not self.poll(timeout_ms):
             return None
         frames = self._sock.recv_multipart(copy=False)

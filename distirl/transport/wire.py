@@ -19,7 +19,7 @@ import msgpack
 import numpy as np
 
 SCHEMA_VERSION = 1
-KINDS = ("fragment", "heartbeat")
+KINDS = ("fragment", "episode", "heartbeat")
 ALLOWED_DTYPES = ("bool", "int8", "uint8", "int16", "int32", "int64", "float16", "float32", "float64")
 MAX_ARRAYS = 64
 MAX_NDIM = 8

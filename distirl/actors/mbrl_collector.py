@@ -1,0 +1,167 @@
+"""Rollout workers for model-based RL (Algorithm 1's data collection in parallel).
+
+K ``EpisodeWorker`` actors each hold the environment, a copy of the dynamics model (weights by version) and an
+MPC controller. The driver assigns episode seeds; each worker runs its episodes (uniform-random or MPC) and
+PUSHes every one over the ZeroMQ queue as an ``episode`` message. ``RayCollector`` is the driver's side and a
+:class:`~distirl.planning.loop.Collector` for :class:`~distirl.planning.loop.ModelBasedRL`.
+"""
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import numpy as np
+import ray
+
+from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
+from distirl.planning.loop import Episode, LocalCollector, Policy
+from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig
+from distirl.transport.channel import TrajectoryReceiver, TrajectorySender, TransportConfig
+from distirl.transport.wire import Message, WireError
+
+_META_TYPES = {"ret": float, "env_steps": int, "terminated": bool, "seed": int, "plan_ms": float, "plans": int,
+               "evaluations": int}
+
+
+def episode_message(episode: Episode, *, worker_id: int, seq: int, version: int) -> Message:
+    """The wire message that carries ``episode`` (arrays ``obs``, ``actions``; the scalars in ``meta``)."""
+    meta = {k: t(getattr(episode, k)) for k, t in _META_TYPES.items()}
+    return Message(kind="episode", actor_id=worker_id, seq=seq, policy_version=version,
+                   arrays={"obs": episode.obs, "actions": episode.actions}, meta=meta)
+
+
+def message_episode(message: Message) -> Episode:
+    """The episode inside a decoded message; ``WireError('bad_episode')`` names the field that is wrong."""
+    if message.kind != "episode":
+        raise WireError("bad_kind", f"expected an episode, got {message.kind!r}")
+    for name in ("obs", "actions"):
+        arr = message.arrays.get(name)
+        if arr is None or arr.dtype != np.float32:
+            raise WireError("bad_episode", f"array {name!r} missing or not float32")
+    meta = {}
+    for key, typ in _META_TYPES.items():
+        v = message.meta.get(key)
+        ok = isinstance(v, bool) if typ is bool else (isinstance(v, (int, float) if typ is float else int)
+                                                      and not isinstance(v, bool))
+        if not ok:
+            raise WireError("bad_episode", f"meta field {key!r} must be {typ.__name__}, got {v!r:.40}")
+        meta[key] = typ(v)
+    try:
+        return Episode(obs=np.array(message.arrays["obs"]), actions=np.array(message.arrays["actions"]), **meta)
+    except (TypeError, ValueError) as exc:
+        raise WireError("bad_episode", str(exc)) from None
+
+
+@ray.remote
+class EpisodeWorker:
+    """One rollout process of Algorithm 1: environment, model copy, MPC controller, PUSH socket."""
+
+    def __init__(self, *, worker_id: int, env_id: str, env_kwargs: dict[str, Any], action_repeat: int,
+                 model_config: DynamicsConfig, planner: PlannerConfig, lower: np.ndarray, upper: np.ndarray,
+                 endpoint: str, transport: TransportConfig, torch_threads: int = 1) -> None:
+        import gymnasium as gym
+        import torch
+
+        import distirl.envs  # noqa: F401  (registers the distirl/ ids)
+        from distirl.planning.tasks import make_task
+
+        torch.set_num_threads(torch_threads)
+        env = gym.make(env_id, **env_kwargs)
+        obs_dim, act_dim = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+        self.model = DynamicsModel(state_dim=obs_dim, action_dim=act_dim, config=model_config)
+        planner_obj = LocalPlanner(model=self.model, task=make_task(env), config=planner, lower=lower, upper=upper)
+        controller = MPCController(planner=planner_obj, config=planner)
+        self.local = LocalCollector(env=env, controller=controller, action_repeat=action_repeat)
+        self.sender = TrajectorySender(endpoint, transport)
+        self.worker_id, self.seq, self.version = worker_id, 0, -1
+
+    def set_weights(self, payload: tuple[int, dict[str, np.ndarray]]) -> int:
+        """Adopt ``(version, weights)``; returns the version now held."""
+        version, weights = payload
+        self.model.set_weights(weights, version)
+        self.version = version
+        return version
+
+    def run(self, policy: Policy, seeds: list[int], version: int) -> int:
+        """Run one episode per seed and send each as it ends; returns the number sent."""
+        if policy == "mpc" and version != self.version:
+            raise RuntimeError(f"episode worker {self.worker_id} holds model version {self.version}, asked for {version}")
+        for seed in seeds:
+            ep = self.local.collect(policy, [int(seed)])[0]
+            msg = episode_message(ep, worker_id=self.worker_id, seq=self.seq, version=max(version, 0))
+            self.sender.send_message(msg)
+            self.seq += 1
+        return len(seeds)
+
+    def ping(self) -> int:
+        """Process id (liveness)."""
+        return os.getpid()
+
+
+class RayCollector:
+    """K episode workers; the driver PULLs their episodes from one ZeroMQ socket and returns them by seed."""
+
+    def __init__(self, *, num_workers: int, env_id: str, env_kwargs: dict[str, Any], action_repeat: int,
+                 model_config: DynamicsConfig, planner: PlannerConfig, lower: np.ndarray, upper: np.ndarray,
+                 cpus: float = 1.0, address: str | None = None, transport: TransportConfig = TransportConfig(),
+                 timeout_s: float = 3600.0) -> None:
+        from distirl.actors.ray_backend import ensure_ray
+
+        if num_workers < 1:
+            raise ValueError(f"actors.rollout_workers must be >= 1 for a Ray collector, got {num_workers}")
+        ensure_ray(address)
+        self.receiver = TrajectoryReceiver("127.0.0.1", transport, parse=message_episode)
+        self.workers = [
+            EpisodeWorker.options(num_cpus=cpus).remote(
+                worker_id=i, env_id=env_id, env_kwargs=dict(env_kwargs), action_repeat=action_repeat,
+                model_config=model_config, planner=planner, lower=lower, upper=upper,
+                endpoint=self.receiver.endpoint, transport=transport)
+            for i in range(num_workers)
+        ]
+        self.version, self.timeout_s = -1, timeout_s
+        self.dropped_stale = 0
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Malformed messages rejected so far, by reason."""
+        return dict(self.receiver.decoder.rejected)
+
+    def set_model(self, model: DynamicsModel) -> None:
+        """Publish the model's weights once in the object store; wait until every worker holds them."""
+        ref = ray.put((model.version, model.get_weights()))
+        ray.get([w.set_weights.remote(ref) for w in self.workers])
+        self.version = model.version
+
+    def collect(self, policy: Policy, seeds: list[int]) -> list[Episode]:
+        """Seeds dealt round-robin to the workers; episodes returned in the order of ``seeds``."""
+        if len(set(seeds)) != len(seeds):
+            raise ValueError("collect: seeds must be distinct")
+        k = len(self.workers)
+        calls = [w.run.remote(policy, seeds[i::k], self.version) for i, w in enumerate(self.workers) if seeds[i::k]]
+        wanted, got = set(seeds), {}
+        deadline = time.monotonic() + self.timeout_s
+        while len(got) < len(wanted):
+            ep = self.receiver.recv(timeout_ms=200)
+            if ep is not None:
+                if ep.seed in wanted and ep.seed not in got:
+                    got[ep.seed] = ep
+                else:
+                    self.dropped_stale += 1
+                continue
+            done, _ = ray.wait(calls, num_returns=len(calls), timeout=0)
+            ray.get(done)                                  # a worker's exception surfaces here
+            if len(done) == len(calls) and not self.receiver.poll(1000):
+                missing = sorted(wanted - set(got))
+                raise RuntimeError(f"episodes for seeds {missing[:5]} never arrived (rejected messages by "
+                                   f"reason: {self.rejected})")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"collect: {len(wanted) - len(got)} episodes missing after {self.timeout_s} s")
+        ray.get(calls)
+        return [got[s] for s in seeds]
+
+    def close(self) -> None:
+        """Kill the workers and close the socket."""
+        for w in self.workers:
+            ray.kill(w)
+        self.receiver.close()
