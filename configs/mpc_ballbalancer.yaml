@@ -1,5 +1,7 @@
 # Learned-dynamics MPC on the ball balancer (distirl/BallBalancer-v0, 250 Hz, 1000 steps, max return 1000).
-# Seed report's best MPC return: 597.5. Decisions at 50 Hz (action_repeat 5), horizon 0.4 s.
+# Seed report's best MPC return: 597.5. Decisions at 25 Hz (action_repeat 10), horizon 0.8 s: the ball needs about
+# 1 s to roll to the centre against its friction, and with the true physics in place of the model CEM at this budget
+# scored 670-683 at 25 Hz x 0.8 s against 504-592 at 50 Hz x 0.4 s (3 episodes each, BENCHMARKS.md).
 # python launch.py --config configs/mpc_ballbalancer.yaml --set planner.optimizer=rs|sa|abc|cem
 job: mpc
 run:
@@ -7,7 +9,7 @@ run:
   seed: 0
 env:
   id: distirl/BallBalancer-v0
-  action_repeat: 5
+  action_repeat: 10
 model:
   hidden: 256
   layers: 2

@@ -1,10 +1,11 @@
 """MPC candidate scoring: one process batched vs the seed's one-candidate-at-a-time loop vs K planner actors.
 
-``python -m distirl.bench.mpc [--env distirl/Qube-v0] [--repeats 5] [--actors 1,2]``
+``python -m distirl.bench.mpc [--env distirl/Qube-v0] [--hidden 64,128,256] [--population 500,2000] [--repeats 5] [--actors 1,2]``
 
-Measures candidate evaluations per second of a (P, H, A) population on a dynamics MLP, and the latency of
-one full plan (``budget`` evaluations, i.e. one control step's planning) for: the local batched planner,
-K = 1, 2 shard actors, and K = 2 independent restarts. Prints one JSON object on its last line.
+Measures candidate evaluations per second of a (P, H, A) population on a dynamics MLP, batched vs the loop, for
+each listed width and population; then, on the first of each, the latency of one full plan (``budget``
+evaluations, i.e. one control step's planning) for the local batched planner, K = 1, 2 shard actors and K = 2
+independent restarts. Prints one JSON object on its last line.
 """
 from __future__ import annotations
 
@@ -44,12 +45,40 @@ def median_time(fn, repeats: int, clock=time.perf_counter) -> float:
     return statistics.median(out)
 
 
+def trained_model(env: gym.Env, hidden: int) -> DynamicsModel:
+    """A dynamics model of width ``hidden`` fitted for one epoch on random observations (weights only matter
+    for timing)."""
+    d, a_dim = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+    model = DynamicsModel(state_dim=d, action_dim=a_dim, config=DynamicsConfig(hidden=hidden, epochs=1), seed=0)
+    rng = np.random.default_rng(0)
+    s = np.stack([env.observation_space.sample() for _ in range(512)]).astype(np.float32)
+    a = rng.uniform(env.action_space.low, env.action_space.high, (512, a_dim)).astype(np.float32)
+    model.train(s, a, s + 0.01 * rng.standard_normal(s.shape).astype(np.float32))
+    return model
+
+
+def scoring_ratio(model: DynamicsModel, task, obs0: np.ndarray, cands: np.ndarray, *, loop_candidates: int,
+                  repeats: int) -> dict[str, float]:
+    """Candidates per second, batched (one ``sequence_cost`` call) vs the one-candidate loop, wall and CPU."""
+    p, h, _ = cands.shape
+    pcfg = PlannerConfig(optimizer="rs", horizon=h, budget=p, population=p)
+    out = {}
+    for clock, tag in ((time.perf_counter, ""), (time.process_time, "_cpu")):
+        t_batch = median_time(lambda: sequence_cost(model, task, obs0, cands, pcfg), repeats, clock)
+        t_loop = median_time(lambda: [loop_cost(model, task, obs0, cands[i]) for i in range(loop_candidates)],
+                             max(1, repeats // 2), clock)
+        out[f"batched_candidates_per{tag}_s"] = p / t_batch
+        out[f"loop_candidates_per{tag}_s"] = loop_candidates / t_loop
+        out[f"batched_over_loop{tag}"] = (p / t_batch) / (loop_candidates / t_loop)
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="distirl/Qube-v0")
-    p.add_argument("--hidden", type=int, default=256)
+    p.add_argument("--hidden", default="256", help="model widths, comma-separated; the first one is used for actors")
     p.add_argument("--horizon", type=int, default=25)
-    p.add_argument("--population", type=int, default=500)
+    p.add_argument("--population", default="500", help="populations, comma-separated; the first one for actors")
     p.add_argument("--budget", type=int, default=500)
     p.add_argument("--loop-candidates", type=int, default=20)
     p.add_argument("--repeats", type=int, default=5)
@@ -60,32 +89,25 @@ def main(argv: list[str] | None = None) -> dict:
     env = gym.make(args.env)
     task = make_task(env)
     d, a_dim = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
-    mcfg = DynamicsConfig(hidden=args.hidden, epochs=1)
-    model = DynamicsModel(state_dim=d, action_dim=a_dim, config=mcfg, seed=0)
+    hiddens = [int(x) for x in args.hidden.split(",")]
+    pops = [int(x) for x in args.population.split(",")]
     rng = np.random.default_rng(0)
     lo, hi = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
     obs0, _ = env.reset(seed=0)
-    s = np.stack([env.observation_space.sample() for _ in range(512)]).astype(np.float32)
-    a = rng.uniform(lo, hi, (512, a_dim)).astype(np.float32)
-    model.train(s, a, s + 0.01 * rng.standard_normal(s.shape).astype(np.float32))
-    cands = rng.uniform(lo, hi, (args.population, args.horizon, a_dim))
-    pcfg = PlannerConfig(optimizer="rs", horizon=args.horizon, budget=args.budget, population=min(args.population, args.budget))
-    res: dict = {"env": args.env, "hidden": args.hidden, "horizon": args.horizon, "population": args.population,
-                 "budget": args.budget, "repeats": args.repeats}
-
-    t_batch = median_time(lambda: sequence_cost(model, task, obs0, cands, pcfg), args.repeats)
-    n_loop = args.loop_candidates
-    t_loop = median_time(lambda: [loop_cost(model, task, obs0, cands[i]) for i in range(n_loop)], max(1, args.repeats // 2))
-    res["batched_candidates_per_s"] = args.population / t_batch
-    res["loop_candidates_per_s"] = n_loop / t_loop
-    res["batched_over_loop"] = res["batched_candidates_per_s"] / res["loop_candidates_per_s"]
-    # CPU seconds of this process (one torch thread): the work itself, less exposed to a busy machine
-    cpu_batch = median_time(lambda: sequence_cost(model, task, obs0, cands, pcfg), args.repeats, time.process_time)
-    cpu_loop = median_time(lambda: [loop_cost(model, task, obs0, cands[i]) for i in range(n_loop)],
-                           max(1, args.repeats // 2), time.process_time)
-    res["batched_candidates_per_cpu_s"] = args.population / cpu_batch
-    res["loop_candidates_per_cpu_s"] = n_loop / cpu_loop
-    res["batched_over_loop_cpu"] = res["batched_candidates_per_cpu_s"] / res["loop_candidates_per_cpu_s"]
+    res: dict = {"env": args.env, "horizon": args.horizon, "budget": args.budget, "repeats": args.repeats,
+                 "scoring": []}
+    for hidden in hiddens:
+        m = trained_model(env, hidden)
+        for pop in pops:
+            row = {"hidden": hidden, "population": pop}
+            row.update(scoring_ratio(m, task, obs0, rng.uniform(lo, hi, (pop, args.horizon, a_dim)),
+                                     loop_candidates=args.loop_candidates, repeats=args.repeats))
+            print(json.dumps(row), file=sys.stderr, flush=True)
+            res["scoring"].append(row)
+    model = trained_model(env, hiddens[0])
+    mcfg = model.config
+    cands = rng.uniform(lo, hi, (pops[0], args.horizon, a_dim))
+    pcfg = PlannerConfig(optimizer="rs", horizon=args.horizon, budget=args.budget, population=min(pops[0], args.budget))
     local = LocalPlanner(model=model, task=task, config=pcfg, lower=lo, upper=hi)
     res["local_plan_ms"] = 1e3 * median_time(lambda: local.plan(obs0, None, rng), args.repeats)
 
@@ -103,7 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
         if max(ks) >= 2:
             k = max(ks)
             rcfg = PlannerConfig(optimizer="rs", horizon=args.horizon, budget=args.budget,
-                                 population=min(args.population, args.budget) // k)
+                                 population=min(pops[0], args.budget) // k)
             pools[f"restarts{k}"] = PlannerPool(num_planners=k, mode="restarts", env=args.env, env_kwargs={},
                                                 model_config=mcfg, planner=rcfg, lower=lo, upper=hi, state_dim=d,
                                                 action_dim=a_dim, seed=0, cpus=0.25)
@@ -127,11 +149,11 @@ def main(argv: list[str] | None = None) -> dict:
                         timed(f"{name}_score", lambda: pool.score(obs0, cands))
                     timed(f"{name}_plan", lambda: pool.plan(obs0, None, rng))
             med = {k: statistics.median(v) for k, v in times.items()}
-            res["paired_local_candidates_per_s"] = args.population / med["local_score"]
+            res["paired_local_candidates_per_s"] = pops[0] / med["local_score"]
             res["paired_local_plan_ms"] = 1e3 * med["local_plan"]
             for name in pools:
                 if name.startswith("shard"):
-                    res[f"{name}_candidates_per_s"] = args.population / med[f"{name}_score"]
+                    res[f"{name}_candidates_per_s"] = pops[0] / med[f"{name}_score"]
                     res[f"{name}_over_local"] = med["local_score"] / med[f"{name}_score"]
                 res[f"{name}_plan_ms"] = 1e3 * med[f"{name}_plan"]
                 res[f"{name}_plan_over_local"] = med[f"{name}_plan"] / med["local_plan"]

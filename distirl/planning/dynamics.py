@@ -176,7 +176,7 @@ class DynamicsModel:
 
     def set_weights(self, weights: dict[str, np.ndarray], version: int) -> None:
         """Adopt weights from :meth:`get_weights` as ``version``."""
-        net = {k: torch.as_tensor(v) for k, v in weights.items() if k.startswith(("weights", "biases"))}
+        net = {k: torch.tensor(v) for k, v in weights.items() if k.startswith(("weights", "biases"))}  # copies
         self.net.load_state_dict(net)
         self.in_norm = Normaliser(weights["in_mean"], weights["in_std"])
         self.out_norm = Normaliser(weights["out_mean"], weights["out_std"])
