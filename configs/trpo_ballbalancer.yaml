@@ -1,6 +1,7 @@
-# TRPO on the Quanser BallBalancer, with the EI339 report's TRPO settings (gamma 0.998,
+# TRPO on the Quanser BallBalancer (max return 1000), with the EI339 report's BallBalancer settings (gamma 0.995,
 # tau/lambda 0.97, max KL 0.01, damping 0.1, L-BFGS value fit of 25 iterations, batch 15,000 steps).
-# The row of the report's MPC-versus-TRPO comparison (issue 6); not yet run to completion.
+# The report's run converged after about 200 iterations (3M steps) to 703.6. A row of its MPC-versus-TRPO
+# comparison (issue 6).
 job: trpo
 run:
   name: trpo-ballbalancer
@@ -15,7 +16,7 @@ learner:
   train_batch_size: 15000
   max_policy_lag: 1
 trpo:
-  gamma: 0.998
+  gamma: 0.995
   lam: 0.97
   max_kl: 0.01
   damping: 0.1
@@ -25,7 +26,7 @@ policy:
   hidden: [64, 64]
   activation: tanh
 eval:
-  every_updates: 5
+  every_updates: 10
   episodes: 10
 workers:
   num_workers: 2

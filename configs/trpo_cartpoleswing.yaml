@@ -1,12 +1,14 @@
-# TRPO on the Quanser CartpoleSwing (short pole, 2000 steps), with the EI339 report's TRPO settings (gamma 0.998,
-# tau/lambda 0.97, max KL 0.01, damping 0.1, L-BFGS value fit of 25 iterations, batch 15,000 steps).
-# The row of the report's MPC-versus-TRPO comparison (issue 6); not yet run to completion.
+# TRPO on the Quanser CartpoleSwing, short pole, in the long (10,000-step, 20 s, max return 20,000) episodes of
+# the report's CartpoleSwingShort-v0, with its TRPO settings (gamma 0.998, tau/lambda 0.97, max KL 0.01,
+# damping 0.1, L-BFGS value fit of 25 iterations, batch 15,000 steps). The report's training return passed 9000
+# at about 100 iterations (1.5M steps) without holding the pole up. A row of its MPC-versus-TRPO comparison (issue 6).
 job: trpo
 run:
   name: trpo-cartpoleswing
-  total_env_steps: 3000000
+  total_env_steps: 2000000
 env:
   id: distirl/CartpoleSwing-v0
+  max_episode_steps: 10000
   num_envs: 8
 rollout:
   fragment_length: 256
@@ -25,7 +27,7 @@ policy:
   hidden: [64, 64]
   activation: tanh
 eval:
-  every_updates: 5
+  every_updates: 20
   episodes: 10
 workers:
   num_workers: 2

@@ -1,10 +1,11 @@
-# TRPO on the Quanser Qube (max return 6), with the EI339 report's TRPO settings (gamma 0.998,
-# tau/lambda 0.97, max KL 0.01, damping 0.1, L-BFGS value fit of 25 iterations, batch 15,000 steps).
-# The row of the report's MPC-versus-TRPO comparison (issue 6); not yet run to completion.
+# TRPO on the Quanser Qube (max return 6), with the EI339 report's best Qube settings (gamma 0.995,
+# tau/lambda 0.97, max KL 0.01, damping 0.1, L-BFGS value fit of 25 iterations, batch 18,000 steps).
+# The report's Qube converged after about 300 iterations (5.4M steps) to 5.09. A row of its MPC-versus-TRPO
+# comparison (issue 6).
 job: trpo
 run:
   name: trpo-qube
-  total_env_steps: 3000000
+  total_env_steps: 6000000
 env:
   id: distirl/Qube-v0
   num_envs: 8
@@ -12,10 +13,10 @@ rollout:
   fragment_length: 256
 learner:
   algorithm: trpo
-  train_batch_size: 15000
+  train_batch_size: 18000
   max_policy_lag: 1
 trpo:
-  gamma: 0.998
+  gamma: 0.995
   lam: 0.97
   max_kl: 0.01
   damping: 0.1
@@ -25,7 +26,7 @@ policy:
   hidden: [64, 64]
   activation: tanh
 eval:
-  every_updates: 5
+  every_updates: 10
   episodes: 10
 workers:
   num_workers: 2
