@@ -64,7 +64,8 @@ def test_malformed_episode_messages_name_the_field(mutate, match):
 
 def _local(env, model):
     planner = LocalPlanner(model=model, task=make_task(env), config=PLANNER, lower=LO, upper=HI)
-    return LocalCollector(env=env, controller=MPCController(planner=planner, config=PLANNER), action_repeat=2)
+    return LocalCollector(env=env, controller=MPCController(planner=planner, config=PLANNER), action_repeat=2,
+                          lower=LO, upper=HI)
 
 
 def _same(a: list[Episode], b: list[Episode]) -> None:

@@ -72,7 +72,8 @@ class EpisodeWorker:
         self.model = DynamicsModel(state_dim=obs_dim, action_dim=act_dim, config=model_config)
         planner_obj = LocalPlanner(model=self.model, task=make_task(env), config=planner, lower=lower, upper=upper)
         controller = MPCController(planner=planner_obj, config=planner)
-        self.local = LocalCollector(env=env, controller=controller, action_repeat=action_repeat)
+        self.local = LocalCollector(env=env, controller=controller, action_repeat=action_repeat, lower=lower,
+                                    upper=upper)
         self.sender = TrajectorySender(endpoint, transport)
         self.worker_id, self.seq, self.version = worker_id, 0, -1
 

@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> dict:
                         population=args.population, **extra)
     planner = LocalPlanner(model=EnvModel(env, args.action_repeat), task=make_task(env), config=cfg, lower=lo, upper=hi)
     collector = LocalCollector(env=env, controller=MPCController(planner=planner, config=cfg),
-                               action_repeat=args.action_repeat)
+                               action_repeat=args.action_repeat, lower=lo, upper=hi)
     t0 = time.perf_counter()
     eps = collector.collect("mpc", [10_000_000 + i for i in range(args.episodes)])
     res = {"env": args.env, "action_repeat": args.action_repeat, "horizon": args.horizon, "optimizer": args.optimizer,

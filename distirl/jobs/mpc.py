@@ -158,7 +158,8 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
             closers.append(pool.close)
         planner = pool or LocalPlanner(model=model, task=task, config=cfg.planner, lower=lo, upper=hi)
         controller = MPCController(planner=planner, config=cfg.planner, seed=cfg.run.seed)
-        collector = LocalCollector(env=env, controller=controller, action_repeat=cfg.env.action_repeat)
+        collector = LocalCollector(env=env, controller=controller, action_repeat=cfg.env.action_repeat, lower=lo,
+                                   upper=hi)
     on_trained = (lambda m: pool.set_weights(m.get_weights(), m.version)) if pool is not None else None
     mbrl = ModelBasedRL(collector=collector, model=model, config=cfg.train, seed=cfg.run.seed,
                         on_trained=on_trained)

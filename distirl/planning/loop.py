@@ -95,10 +95,12 @@ class Collector(Protocol):
 
 
 class LocalCollector:
-    """Episodes in this process, one after another, with the caller's controller (which holds the model)."""
+    """Episodes in this process, one after another, with the caller's controller (which holds the model).
+    Random actions are uniform within the planner's bounds ``lower``, ``upper`` (the controller's own range)."""
 
-    def __init__(self, *, env: gym.Env, controller, action_repeat: int) -> None:
+    def __init__(self, *, env: gym.Env, controller, action_repeat: int, lower: np.ndarray, upper: np.ndarray) -> None:
         self.env, self.controller, self.action_repeat = env, controller, action_repeat
+        self.lower, self.upper = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
 
     def set_model(self, model) -> None:
         """Nothing to do: the controller's planner scores with the caller's model object."""
@@ -108,9 +110,8 @@ class LocalCollector:
         return [self._one(policy, s) for s in seeds]
 
     def _one(self, policy: Policy, seed: int) -> Episode:
-        space = self.env.action_space
         if policy == "random":
-            act = uniform_policy(space.low, space.high, np.random.default_rng([seed, 1]))
+            act = uniform_policy(self.lower, self.upper, np.random.default_rng([seed, 1]))
             return run_episode(self.env, act, seed=seed, action_repeat=self.action_repeat)
         ctl = self.controller
         ctl.reset(seed=seed)
