@@ -1,6 +1,8 @@
 # Learned-dynamics MPC on the cart-pole swing-up (distirl/CartpoleSwing-v0, short pole, 500 Hz, 2000 steps,
 # max return 4000). Seed report's best MPC return: 110.3 (it never held the pole up).
-# Decisions at 50 Hz (action_repeat 10), horizon 0.8 s; planner voltages within +-12 V.
+# Decisions at 25 Hz (action_repeat 20), horizon 0.8 s; planner (and random-action) voltages within +-12 V.
+# With the true physics in place of the model, CEM at this budget scored 3454-3464 at 25 Hz x 20 steps and
+# 3407-3451 at 50 Hz x 40 steps (3 episodes each); 200 epochs per fit (40 left the model short near upright).
 # python launch.py --config configs/mpc_cartpoleswing.yaml --set planner.optimizer=rs|sa|abc|cem
 job: mpc
 run:
@@ -8,7 +10,7 @@ run:
   seed: 0
 env:
   id: distirl/CartpoleSwing-v0
-  action_repeat: 10
+  action_repeat: 20
   action_low: [-12.0]
   action_high: [12.0]
 model:
@@ -16,10 +18,10 @@ model:
   layers: 2
   lr: 1.0e-3
   batch_size: 512
-  epochs: 40
+  epochs: 200
 planner:
   optimizer: cem
-  horizon: 40
+  horizon: 20
   budget: 500
   population: 100
   replan_every: 1
@@ -27,7 +29,7 @@ planner:
   safety_scale: 0.85
 train:
   random_episodes: 10
-  iterations: 8
+  iterations: 12
   episodes_per_iter: 1
   eval_episodes: 10
   heldout_episodes: 2

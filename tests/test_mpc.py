@@ -109,3 +109,20 @@ def test_planner_actor_shards_equal_single_process(ray_session):
             pool.score(obs, cands)
     finally:
         pool.close()
+
+
+def test_cartpole_held_criterion_against_angles():
+    from distirl.jobs.mpc import cartpole_held, second_half_deviation
+    from distirl.planning.loop import Episode
+
+    def episode(th: np.ndarray, terminated: bool = False) -> Episode:
+        obs = np.stack([np.zeros_like(th), np.sin(th), np.cos(th), np.zeros_like(th), np.zeros_like(th)], 1)
+        return Episode(obs=obs.astype(np.float32), actions=np.zeros((len(th) - 1, 1), np.float32), ret=0.0,
+                       env_steps=len(th) - 1, terminated=terminated)
+
+    swing = np.linspace(0.0, np.pi - 0.1, 5)                       # hanging, then swinging up
+    held = episode(np.concatenate([swing, np.full(5, -np.pi + 0.15)]))   # second half 0.15 rad from upright
+    wobble = episode(np.concatenate([swing, [np.pi - 0.05, np.pi - 0.3, np.pi, np.pi, np.pi]]))
+    assert second_half_deviation(held) == pytest.approx(0.15, abs=1e-6)
+    assert second_half_deviation(wobble) == pytest.approx(0.3, abs=1e-6)
+    assert cartpole_held([held, wobble, episode(held.obs[:, 1] * 0 + np.pi, terminated=True)]) == 1

@@ -212,7 +212,8 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
         "rollout_workers": cfg.actors.rollout_workers,
     }
     if cfg.env.id.startswith("distirl/CartpoleSwing"):
-        summary["cartpole_held_upright_episodes"] = cartpole_held(episodes, cfg.env.action_repeat)
+        summary["cartpole_held_upright_episodes"] = cartpole_held(episodes)
+        summary["cartpole_second_half_max_deviation"] = [second_half_deviation(e) for e in episodes]
     return summary
 
 
@@ -226,15 +227,17 @@ def planning_stats(episodes: list[Episode]) -> dict[str, float]:
             "candidates_per_s": evals / max(ms / 1e3, 1e-9), "evaluations_per_plan": evals / max(plans, 1)}
 
 
-def cartpole_held(episodes: list, action_repeat: int, tol: float = 0.2) -> int:
-    """Episodes whose pole stays within ``tol`` rad of upright at every decision of their second half."""
-    held = 0
-    for e in episodes:
-        th = np.arctan2(e.obs[:, 1], e.obs[:, 2])            # obs = (x, sin th, cos th, x_dot, th_dot)
-        second = th[len(th) // 2:]
-        if not e.terminated and second.size and np.all(np.pi - np.abs(second) < tol):
-            held += 1
-    return held
+def second_half_deviation(episode: Episode) -> float:
+    """Largest angle (rad) between the pole and upright over the decisions of the episode's second half."""
+    th = np.arctan2(episode.obs[:, 1], episode.obs[:, 2])      # obs = (x, sin th, cos th, x_dot, th_dot)
+    second = th[len(th) // 2:]
+    return float(np.max(np.pi - np.abs(second))) if second.size else float(np.pi)
+
+
+def cartpole_held(episodes: list[Episode], tol: float = 0.2) -> int:
+    """Episodes not terminated whose pole stays within ``tol`` rad of upright at every decision of their second
+    half (issue 6's CartpoleSwing criterion)."""
+    return sum(1 for e in episodes if not e.terminated and second_half_deviation(e) < tol)
 
 
 JOBS = {"mpc": Job(config_cls=MPCJobConfig, run=run_mpc)}
