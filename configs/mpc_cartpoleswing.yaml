@@ -2,7 +2,8 @@
 # max return 4000). Seed report's best MPC return: 110.3 (it never held the pole up).
 # Decisions at 25 Hz (action_repeat 20), horizon 0.8 s; planner (and random-action) voltages within +-12 V.
 # With the true physics in place of the model, CEM at this budget scored 3454-3464 at 25 Hz x 20 steps and
-# 3407-3451 at 50 Hz x 40 steps (3 episodes each); 200 epochs per fit (40 left the model short near upright).
+# 3407-3451 at 50 Hz x 40 steps (3 episodes each). The seed's 500 hidden units and 200 epochs per fit: with 256
+# units or 40 epochs the model was too coarse near upright to hold the pole (BENCHMARKS.md).
 # python launch.py --config configs/mpc_cartpoleswing.yaml --set planner.optimizer=rs|sa|abc|cem
 job: mpc
 run:
@@ -14,7 +15,7 @@ env:
   action_low: [-12.0]
   action_high: [12.0]
 model:
-  hidden: 256
+  hidden: 500
   layers: 2
   lr: 1.0e-3
   batch_size: 512
@@ -29,7 +30,7 @@ planner:
   safety_scale: 0.85
 train:
   random_episodes: 10
-  iterations: 12
+  iterations: 16
   episodes_per_iter: 1
   eval_episodes: 10
   heldout_episodes: 2
