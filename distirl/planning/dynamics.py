@@ -129,7 +129,7 @@ class DynamicsModel:
         return loss_sum
 
     def _cache_stats(self) -> None:
-        self._stats = {name: torch.from_numpy(np.asarray(v, np.float32))
+        self._stats = {name: torch.tensor(np.asarray(v, np.float32))
                        for name, v in (("in_mean", self.in_norm.mean), ("in_std", self.in_norm.std),
                                        ("out_mean", self.out_norm.mean), ("out_std", self.out_norm.std))}
 
