@@ -1,4 +1,5 @@
-"""ZeroMQ trajectory stream: rollout workers PUSH fragments, the learner PULLs them.
+"""ZeroMQ trajectory stream: rollout workers PUSH fragments (or, for model-based RL, whole episodes), the learner
+PULLs them.
 
 High-water marks bound the queue on both ends, so a slow learner makes senders block instead of
 growing memory. Malformed messages are rejected, counted by reason, and logged once per reason.
@@ -97,16 +98,16 @@ class FrameDecoder:
         self.received = 0
 
     def accept(self, frames: list) -> Any | None:
-        """The fragment in ``frames``, or None after counting and logging the rejection."""
+        """What ``parse`` makes of ``frames``, or None after counting and logging the rejection."""
         try:
-            fragment = self._parse(decode(frames, max_bytes=self._max_bytes))
+            item = self._parse(decode(frames, max_bytes=self._max_bytes))
         except WireError as exc:
             if self.rejected[exc.reason] == 0:
                 log.warning("rejected a malformed message (%s); further ones are only counted", exc)
             self.rejected[exc.reason] += 1
             return None
         self.received += 1
-        return fragment
+        return item
 
     @property
     def num_rejected(self) -> int:
