@@ -1,7 +1,8 @@
 # Learned-dynamics MPC on the ball balancer (distirl/BallBalancer-v0, 250 Hz, 1000 steps, max return 1000).
 # Seed report's best MPC return: 597.5. Decisions at 25 Hz (action_repeat 10), horizon 0.8 s: the ball needs about
-# 1 s to roll to the centre against its friction, and with the true physics in place of the model CEM at this budget
-# scored 670-683 at 25 Hz x 0.8 s against 504-592 at 50 Hz x 0.4 s (3 episodes each, BENCHMARKS.md).
+# 1 s to roll to the centre against its friction: with the true physics in place of the model (and no terminal cost)
+# CEM at this budget scored 670-683 at 25 Hz x 0.8 s against 504-592 at 50 Hz x 0.4 s (3 episodes each,
+# python -m distirl.bench.mpc_reference; BENCHMARKS.md).
 # python launch.py --config configs/mpc_ballbalancer.yaml --set planner.optimizer=rs|sa|abc|cem
 job: mpc
 run:
