@@ -124,7 +124,7 @@ def test_mpc_job_with_rollout_workers_matches_in_process(tmp_path, ray_session):
 
     local = run("local", [])
     remote = run("workers", ["actors.rollout_workers=2", "actors.collector_cpus=0.5"])
-    assert remote["rollout_workers"] == 2 and local["rollout_workers"] == 0
+    assert remote["rollout_workers"] == 2 and local["rollout_workers"] == 0 and remote["dropped_messages"] == 0
     assert remote["env_steps"] == local["env_steps"] and remote["eval_returns"] == local["eval_returns"]
     assert remote["evaluations_per_plan"] == local["evaluations_per_plan"] > 0
 
