@@ -264,3 +264,23 @@ def test_controller_replans_every_k_with_shifted_warm_start(k):
         prev = np.full((4, 1), float(i)) + np.arange(4)[:, None]
         assert np.array_equal(planner.inits[i], O.shift_plan(prev, k))
     assert ctl.evaluations == 10 * planner.n and len(ctl.plan_ms) == planner.n
+
+
+@pytest.mark.parametrize("keep_mean", [False, True])
+def test_cem_keep_mean_scores_the_current_mean(keep_mean):
+    cem = O.CEMConfig(keep_mean=keep_mean)
+    cfg = O.OptimizerConfig(name="cem", budget=400, population=100, cem=cem)
+    batches = []
+
+    def cost(x):
+        batches.append(x.copy())
+        return quad(x)
+
+    O.make_optimizer(cfg).optimize(cost, LO, HI, np.random.default_rng(0), None)
+    mean = (LO + HI) / 2                                         # reference loop of the mean updates
+    for k, x in enumerate(batches):
+        if k:
+            assert np.array_equal(x[0], mean) == keep_mean
+        elite = x[np.argsort(quad(x))[:10]]
+        mean = cem.alpha * mean + (1 - cem.alpha) * elite.mean(axis=0)
+    assert len(batches) == 4

@@ -62,6 +62,9 @@ class CEMConfig:
     """Smoothing: new = alpha * old + (1 - alpha) * elite statistics."""
     min_std: float = 1e-3
     """Std floor as a fraction of ``upper - lower``."""
+    keep_mean: bool = False
+    """Score the current mean as one sample of every population after the first (as iCEM, Pinneri et al. 2020,
+    keeps the mean), so the smooth mean plan can win over the best noisy sample."""
 
     def __post_init__(self) -> None:
         if not 0 < self.elite_fraction <= 1 or self.init_std <= 0 or not 0 <= self.alpha < 1 or self.min_std < 0:
@@ -336,8 +339,8 @@ class CrossEntropyMethod(Optimizer):
         while track.left > 0:
             n = min(p, track.left)
             x = np.clip(mean + std * rng.standard_normal((n, *lo.shape)), lo, hi)
-            if first and init is not None:
-                x[0] = init
+            if (first and init is not None) or (not first and cfg.keep_mean):
+                x[0] = mean             # the warm start at first, then (keep_mean) the current mean competes
             first = False
             c = track(x)
             elite = x[np.argsort(c)[:min(n_elite, n)]]
