@@ -20,6 +20,7 @@ import distirl.envs  # noqa: F401
 from distirl.planning.dynamics import EnvModel
 from distirl.planning.loop import LocalCollector
 from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig
+from distirl.planning.optimizers import CEMConfig
 from distirl.planning.tasks import make_task
 
 _FLOAT_KEYS = ("gamma", "terminal_penalty", "safety_scale")
@@ -35,6 +36,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--population", type=int, default=100)
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--action-max", type=float, default=0.0, help="planner bounds +-this (0: the action space)")
+    p.add_argument("--keep-mean", action="store_true", help="CEM scores its current mean in every population")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help=f"planner settings among {_FLOAT_KEYS}")
     args = p.parse_args(argv)
@@ -50,14 +52,14 @@ def main(argv: list[str] | None = None) -> dict:
     if args.action_max:
         lo, hi = np.full_like(lo, -args.action_max), np.full_like(hi, args.action_max)
     cfg = PlannerConfig(optimizer=args.optimizer, horizon=args.horizon, budget=args.budget,
-                        population=args.population, **extra)
+                        population=args.population, cem=CEMConfig(keep_mean=args.keep_mean), **extra)
     planner = LocalPlanner(model=EnvModel(env, args.action_repeat), task=make_task(env), config=cfg, lower=lo, upper=hi)
     collector = LocalCollector(env=env, controller=MPCController(planner=planner, config=cfg),
                                action_repeat=args.action_repeat, lower=lo, upper=hi)
     t0 = time.perf_counter()
     eps = collector.collect("mpc", [10_000_000 + i for i in range(args.episodes)])
     res = {"env": args.env, "action_repeat": args.action_repeat, "horizon": args.horizon, "optimizer": args.optimizer,
-           "budget": args.budget, "population": args.population, **extra,
+           "budget": args.budget, "population": args.population, "keep_mean": args.keep_mean, **extra,
            "returns": [round(e.ret, 2) for e in eps], "return_mean": float(np.mean([e.ret for e in eps])),
            "terminated": int(sum(e.terminated for e in eps)), "wall_s": time.perf_counter() - t0}
     print(json.dumps(res))
