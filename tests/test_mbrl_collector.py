@@ -95,11 +95,12 @@ def test_ray_collector_equals_local_collector_and_survives_garbage(ray_session):
         sock.connect(ray_c.receiver.endpoint)
         sock.send_multipart([b"\x00garbage"])
         sock.send_multipart(encode(episode_message(_episode(), worker_id=9, seq=0, version=1))[:1])
+        sock.send_multipart(encode(episode_message(_episode(), worker_id=9, seq=1, version=1)))   # seed 77: unasked
         mpc_local, mpc_ray = local.collect("mpc", [21, 22, 23]), ray_c.collect("mpc", [21, 22, 23])
         sock.close()
         _same(mpc_local, mpc_ray)
         assert all(e.plans == 8 and e.evaluations == 8 * 40 for e in mpc_ray)      # 16 steps / repeat 2 decisions
-        assert ray_c.rejected == {"bad_header": 1, "frame_count": 1}
+        assert ray_c.rejected == {"bad_header": 1, "frame_count": 1} and ray_c.unexpected == 1
     finally:
         ray_c.close()
 
@@ -125,6 +126,7 @@ def test_mpc_job_with_rollout_workers_matches_in_process(tmp_path, ray_session):
     local = run("local", [])
     remote = run("workers", ["actors.rollout_workers=2", "actors.collector_cpus=0.5"])
     assert remote["rollout_workers"] == 2 and local["rollout_workers"] == 0 and remote["dropped_messages"] == 0
+    assert remote["unexpected_episodes"] == 0
     assert remote["env_steps"] == local["env_steps"] and remote["eval_returns"] == local["eval_returns"]
     assert remote["evaluations_per_plan"] == local["evaluations_per_plan"] > 0
 

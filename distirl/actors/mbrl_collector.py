@@ -121,7 +121,8 @@ class RayCollector:
             for i in range(num_workers)
         ]
         self.version, self.timeout_s = -1, timeout_s
-        self.dropped_stale = 0
+        self.unexpected = 0
+        """Valid episodes that were not asked for in the current round (duplicates, or left from a failed round)."""
 
     @property
     def rejected(self) -> dict[str, int]:
@@ -148,7 +149,7 @@ class RayCollector:
                 if ep.seed in wanted and ep.seed not in got:
                     got[ep.seed] = ep
                 else:
-                    self.dropped_stale += 1
+                    self.unexpected += 1
                 continue
             done, _ = ray.wait(calls, num_returns=len(calls), timeout=0)
             ray.get(done)                                  # a worker's exception surfaces here

@@ -96,15 +96,15 @@ def main(argv: list[str] | None = None) -> dict:
     obs0, _ = env.reset(seed=0)
     res: dict = {"env": args.env, "horizon": args.horizon, "budget": args.budget, "repeats": args.repeats,
                  "scoring": []}
-    for hidden in hiddens:
-        m = trained_model(env, hidden)
+    models = {hidden: trained_model(env, hidden) for hidden in hiddens}
+    for hidden, m in models.items():
         for pop in pops:
             row = {"hidden": hidden, "population": pop}
             row.update(scoring_ratio(m, task, obs0, rng.uniform(lo, hi, (pop, args.horizon, a_dim)),
                                      loop_candidates=args.loop_candidates, repeats=args.repeats))
             print(json.dumps(row), file=sys.stderr, flush=True)
             res["scoring"].append(row)
-    model = trained_model(env, hiddens[0])
+    model = models[hiddens[0]]
     mcfg = model.config
     cands = rng.uniform(lo, hi, (pops[0], args.horizon, a_dim))
     pcfg = PlannerConfig(optimizer="rs", horizon=args.horizon, budget=args.budget, population=min(pops[0], args.budget))

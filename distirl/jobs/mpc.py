@@ -211,6 +211,7 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
         "planner_actors": cfg.actors.num_planners,
         "rollout_workers": cfg.actors.rollout_workers,
         "dropped_messages": sum(collector.rejected.values()) if cfg.actors.rollout_workers else 0,
+        "unexpected_episodes": collector.unexpected if cfg.actors.rollout_workers else 0,
     }
     if cfg.env.id.startswith("distirl/CartpoleSwing"):
         summary["cartpole_held_upright_episodes"] = cartpole_held(episodes)
