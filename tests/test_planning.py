@@ -189,10 +189,11 @@ def test_dynamics_fits_linear_system(k):
     assert other.version == 7 and np.array_equal(other.predict(ts, ta), model.predict(ts, ta))
 
 
-def _small_model(seed=0):
+def _small_model(seed=0, ensemble=1, predict_dtype="float32"):
     rng = np.random.default_rng(seed)
     s, a, s2 = _linear_data(rng, 300)
-    m = DynamicsModel(state_dim=3, action_dim=2, config=DynamicsConfig(hidden=16, epochs=2), seed=seed)
+    cfg = DynamicsConfig(hidden=16, epochs=2, ensemble=ensemble, predict_dtype=predict_dtype)
+    m = DynamicsModel(state_dim=3, action_dim=2, config=cfg, seed=seed)
     m.train(s, a, s2)
     return m
 
@@ -218,26 +219,49 @@ def test_prediction_errors_match_plain_loop():
     assert out["h3_mse"] == pytest.approx(np.mean(multi), rel=1e-4)
 
 
-def test_sequence_cost_matches_one_candidate_loop():
-    m = _small_model(1)
-    task = PlanningTask(env_id="toy", reward=lambda o, a, o2: -(o2 ** 2).sum(axis=1) - 0.1 * (a ** 2).sum(axis=1),
-                        done=lambda o, scale=1.0: np.abs(o[:, 0]) > 0.75 * scale)
-    cfg = PlannerConfig(horizon=5, budget=100, population=10, gamma=0.9, terminal_penalty=3.0, safety_scale=0.8)
+@pytest.mark.parametrize("ensemble, unc", [(1, 0.0), (3, 0.7)])
+def test_sequence_cost_matches_one_candidate_loop(ensemble, unc):
+    m = _small_model(1, ensemble=ensemble)
     rng = np.random.default_rng(10)
     obs0 = np.array([0.2, -0.1, 0.3], np.float32)
     acts = rng.uniform(-1, 1, (10, 5, 2))
+    # a termination bound that about half of these predicted trajectories cross
+    lim = float(np.median(np.abs(m.rollout(obs0, acts)[0][:, 1:, 0]).max(axis=1)))
+    task = PlanningTask(env_id="toy", reward=lambda o, a, o2: -(o2 ** 2).sum(axis=1) - 0.1 * (a ** 2).sum(axis=1),
+                        done=lambda o, scale=1.0: np.abs(o[:, 0]) > lim / 0.8 * scale)
+    cfg = PlannerConfig(horizon=5, budget=100, population=10, gamma=0.9, terminal_penalty=3.0, safety_scale=0.8,
+                        uncertainty_penalty=unc)
     got = sequence_cost(m, task, obs0, acts, cfg)
+    deaths = 0
     for p in range(10):
         s, total, alive = obs0[None].astype(np.float64), 0.0, True
         for t in range(5):
-            s2 = m.predict(s.astype(np.float32), acts[p, t:t + 1]).astype(np.float64)
+            s2t, spread = m.step_torch(torch.as_tensor(s, dtype=torch.float32),
+                                       torch.as_tensor(acts[p, t:t + 1], dtype=torch.float32))
+            s2 = s2t.numpy().astype(np.float64)
             if alive:
                 total -= 0.9 ** t * task.reward(s, acts[p, t:t + 1], s2)[0]
-                if abs(s2[0, 0]) > 0.6:
+                total += unc * float(spread.mean())
+                if abs(s2[0, 0]) > lim:
+                    deaths += 1
                     total += 3.0
                     alive = False
             s = s2
         assert got[p] == pytest.approx(total, rel=1e-5, abs=1e-6)
+    assert 0 < deaths < 10                   # the termination branch is exercised both ways
+
+
+def test_bfloat16_prediction_follows_float32():
+    m32, m16 = _small_model(2), _small_model(2, predict_dtype="bfloat16")
+    m16.set_weights(m32.get_weights(), version=1)
+    rng = np.random.default_rng(11)
+    s, a = rng.uniform(-1, 1, (200, 3)).astype(np.float32), rng.uniform(-1, 1, (200, 2)).astype(np.float32)
+    d32, d16 = m32.predict(s, a) - s, m16.predict(s, a) - s
+    assert m16._predict_net.weights[0].dtype == torch.bfloat16 and m32._predict_net is m32.net
+    err = np.abs(d16 - d32) / m32.out_norm.std
+    assert 0 < err.max() < 0.05               # bfloat16 rounding (8-bit mantissa), in units of the target std
+    with pytest.raises(ValueError, match="model.predict_dtype"):
+        DynamicsConfig(predict_dtype="float16")
 
 
 class _RecordingPlanner:

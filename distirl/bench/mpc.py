@@ -1,9 +1,10 @@
 """MPC candidate scoring: one process batched vs the seed's one-candidate-at-a-time loop vs K planner actors.
 
-``python -m distirl.bench.mpc [--env distirl/Qube-v0] [--hidden 64,128,256] [--population 500,2000] [--repeats 5] [--actors 1,2]``
+``python -m distirl.bench.mpc [--env distirl/Qube-v0] [--hidden 64,128,256] [--population 500,2000]
+[--dtype float32,bfloat16] [--threads 1] [--repeats 5] [--actors 1,2]``
 
-Measures candidate evaluations per second of a (P, H, A) population on a dynamics MLP, batched vs the loop, for
-each listed width and population; then, on the first of each, the latency of one full plan (``budget``
+Measures candidate evaluations per second of a (P, H, A) population on a dynamics MLP, batched vs the loop over
+the same model, for each listed width, prediction dtype (``model.predict_dtype``) and population; then, on the first of each, the latency of one full plan (``budget``
 evaluations, i.e. one control step's planning) for the local batched planner, K = 1, 2 shard actors and K = 2
 independent restarts. Prints one JSON object on its last line.
 """
@@ -45,11 +46,12 @@ def median_time(fn, repeats: int, clock=time.perf_counter) -> float:
     return statistics.median(out)
 
 
-def trained_model(env: gym.Env, hidden: int) -> DynamicsModel:
-    """A dynamics model of width ``hidden`` fitted for one epoch on random observations (weights only matter
-    for timing)."""
+def trained_model(env: gym.Env, hidden: int, dtype: str = "float32") -> DynamicsModel:
+    """A dynamics model of width ``hidden`` predicting in ``dtype``, fitted for one epoch on random observations
+    (weights only matter for timing; the same for every dtype)."""
     d, a_dim = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
-    model = DynamicsModel(state_dim=d, action_dim=a_dim, config=DynamicsConfig(hidden=hidden, epochs=1), seed=0)
+    cfg = DynamicsConfig(hidden=hidden, epochs=1, predict_dtype=dtype)
+    model = DynamicsModel(state_dim=d, action_dim=a_dim, config=cfg, seed=0)
     rng = np.random.default_rng(0)
     s = np.stack([env.observation_space.sample() for _ in range(512)]).astype(np.float32)
     a = rng.uniform(env.action_space.low, env.action_space.high, (512, a_dim)).astype(np.float32)
@@ -79,13 +81,15 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--hidden", default="256", help="model widths, comma-separated; the first one is used for actors")
     p.add_argument("--horizon", type=int, default=25)
     p.add_argument("--population", default="500", help="populations, comma-separated; the first one for actors")
+    p.add_argument("--dtype", default="float32", help="prediction dtypes, comma-separated; the first one for actors")
+    p.add_argument("--threads", type=int, default=1, help="torch threads of this process (both paths)")
     p.add_argument("--budget", type=int, default=500)
     p.add_argument("--loop-candidates", type=int, default=20)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--actors", default="1,2")
     p.add_argument("--address", default="local", help="Ray address for the actors ('local': a new instance)")
     args = p.parse_args(argv)
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     env = gym.make(args.env)
     task = make_task(env)
     d, a_dim = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
@@ -94,17 +98,18 @@ def main(argv: list[str] | None = None) -> dict:
     rng = np.random.default_rng(0)
     lo, hi = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
     obs0, _ = env.reset(seed=0)
+    dtypes = args.dtype.split(",")
     res: dict = {"env": args.env, "horizon": args.horizon, "budget": args.budget, "repeats": args.repeats,
-                 "scoring": []}
-    models = {hidden: trained_model(env, hidden) for hidden in hiddens}
-    for hidden, m in models.items():
+                 "threads": args.threads, "scoring": []}
+    models = {(hidden, dt): trained_model(env, hidden, dt) for hidden in hiddens for dt in dtypes}
+    for (hidden, dt), m in models.items():
         for pop in pops:
-            row = {"hidden": hidden, "population": pop}
+            row = {"hidden": hidden, "dtype": dt, "population": pop}
             row.update(scoring_ratio(m, task, obs0, rng.uniform(lo, hi, (pop, args.horizon, a_dim)),
                                      loop_candidates=args.loop_candidates, repeats=args.repeats))
             print(json.dumps(row), file=sys.stderr, flush=True)
             res["scoring"].append(row)
-    model = models[hiddens[0]]
+    model = models[(hiddens[0], dtypes[0])]
     mcfg = model.config
     cands = rng.uniform(lo, hi, (pops[0], args.horizon, a_dim))
     pcfg = PlannerConfig(optimizer="rs", horizon=args.horizon, budget=args.budget, population=min(pops[0], args.budget))

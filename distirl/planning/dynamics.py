@@ -7,11 +7,15 @@ trained on bootstrap resamples; the prediction is their mean and their spread is
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
+
+
+PREDICT_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 
 
 @dataclass(frozen=True)
@@ -32,6 +36,10 @@ class DynamicsConfig:
     """Passes over the aggregated data per training call."""
     weight_decay: float = 0.0
     """Adam weight decay."""
+    predict_dtype: str = "float32"
+    """Number type of predictions (planning and the error figures): ``float32``, or ``bfloat16`` (a bfloat16 copy
+    of the network, products accumulated in float32 by the CPU's matrix units where it has them; the state
+    update ``s + delta`` stays float32). Training is always float32."""
 
     def __post_init__(self) -> None:
         for name in ("hidden", "layers", "ensemble", "batch_size", "epochs"):
@@ -39,6 +47,8 @@ class DynamicsConfig:
                 raise ValueError(f"model.{name} must be >= 1, got {getattr(self, name)}")
         if self.lr <= 0:
             raise ValueError(f"model.lr must be > 0, got {self.lr}")
+        if self.predict_dtype not in PREDICT_DTYPES:
+            raise ValueError(f"model.predict_dtype must be one of {sorted(PREDICT_DTYPES)}, got {self.predict_dtype!r}")
 
 
 @dataclass(frozen=True)
@@ -94,6 +104,7 @@ class DynamicsModel:
         self.out_norm: Normaliser | None = None
         self.version = 0
         self._stats: dict[str, torch.Tensor] = {}
+        self._predict_net: EnsembleMLP | None = None      # the network in predict_dtype, made on first use
 
     # ----- training -----------------------------------------------------------------------------
     def train(self, s: np.ndarray, a: np.ndarray, s_next: np.ndarray, epochs: int | None = None) -> float:
@@ -126,6 +137,7 @@ class DynamicsModel:
                 batches += 1
             loss_sum /= max(batches, 1)
         self.version += 1
+        self._predict_net = None
         return loss_sum
 
     def _cache_stats(self) -> None:
@@ -139,12 +151,15 @@ class DynamicsModel:
         """Mean next state ``(N, D)`` and ensemble std of it ``(N, D)`` (zeros for K = 1)."""
         if self.in_norm is None:
             raise RuntimeError("the dynamics model has not been trained yet")
-        st = self._stats
-        x = (torch.cat([s, a], dim=1) - st["in_mean"]) / st["in_std"]
-        k = self.config.ensemble
-        d = self.net(x.unsqueeze(0).expand(k, -1, -1)) * st["out_std"] + st["out_mean"]   # (K, N, D)
-        spread = d.std(dim=0, unbiased=False) if k > 1 else torch.zeros_like(s)
-        return s + d.mean(dim=0), spread
+        st, k = self._stats, self.config.ensemble
+        dtype = PREDICT_DTYPES[self.config.predict_dtype]
+        if self._predict_net is None:
+            self._predict_net = self.net if dtype == torch.float32 else copy.deepcopy(self.net).to(dtype)
+        x = ((torch.cat([s, a], dim=1) - st["in_mean"]) / st["in_std"]).to(dtype)
+        d = self._predict_net(x.unsqueeze(0).expand(k, -1, -1)).float() * st["out_std"] + st["out_mean"]  # (K, N, D)
+        if k == 1:
+            return s + d[0], torch.zeros_like(s)
+        return s + d.mean(dim=0), d.std(dim=0, unbiased=False)
 
     def predict(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Next-state batch ``(N, D)`` of state and action batches."""
@@ -181,6 +196,7 @@ class DynamicsModel:
         self.in_norm = Normaliser(weights["in_mean"], weights["in_std"])
         self.out_norm = Normaliser(weights["out_mean"], weights["out_std"])
         self._cache_stats()
+        self._predict_net = None
         self.version = version
 
 

@@ -72,25 +72,33 @@ class PlannerConfig:
 def sequence_cost(model: DynamicsModel, task: PlanningTask, obs0: np.ndarray, actions: np.ndarray,
                   config: PlannerConfig) -> np.ndarray:
     """Cost ``(P,)`` of action sequences ``(P, H, A)`` from ``obs0``: ``-sum_t gamma^t r_t`` on the model's
-    prediction, rewards counted while no predicted state has terminated, plus the configured penalties."""
-    p, h, _ = actions.shape
+    prediction, rewards counted while no predicted state has terminated, plus the configured penalties.
+
+    The model steps the whole population once per horizon step; rewards and terminations are then computed for
+    all ``P x H`` predicted transitions in one call each."""
+    p, h, a_dim = actions.shape
     s = torch.as_tensor(np.broadcast_to(np.asarray(obs0, np.float32), (p, model.state_dim)).copy())
     a_t = torch.as_tensor(np.asarray(actions, np.float32))
-    alive = np.ones(p, bool)
-    cost = np.zeros(p, np.float64)
-    s_np = s.numpy()
+    states, spreads = [s], []
     for t in range(h):
-        s_next, spread = model.step_torch(s, a_t[:, t])
-        n_np = s_next.numpy()
-        r = task.reward(s_np.astype(np.float64), actions[:, t].astype(np.float64), n_np.astype(np.float64))
-        cost -= (config.gamma ** t) * np.where(alive, r, 0.0)
-        if config.uncertainty_penalty:
-            cost += config.uncertainty_penalty * np.where(alive, spread.mean(dim=1).numpy(), 0.0)
-        if task.done is not None:
-            died = alive & task.done(n_np.astype(np.float64), config.safety_scale)
-            cost += config.terminal_penalty * died
-            alive &= ~died
-        s, s_np = s_next, n_np
+        s, spread = model.step_torch(s, a_t[:, t])
+        states.append(s)
+        spreads.append(spread)
+    traj = torch.stack(states, dim=1).numpy().astype(np.float64)             # (P, H + 1, D)
+    d = traj.shape[2]
+    nxt = traj[:, 1:].reshape(p * h, d)
+    r = task.reward(traj[:, :-1].reshape(p * h, d), actions.reshape(p * h, a_dim).astype(np.float64), nxt)
+    r = np.asarray(r, np.float64).reshape(p, h)
+    alive = np.ones((p, h), bool)           # alive[:, t]: no predicted state before step t's has terminated
+    cost = np.zeros(p, np.float64)
+    if task.done is not None:
+        died = np.asarray(task.done(nxt, config.safety_scale), bool).reshape(p, h)
+        alive[:, 1:] = np.cumsum(died, axis=1)[:, :-1] == 0
+        cost += config.terminal_penalty * (died & alive).sum(axis=1)
+    cost -= ((config.gamma ** np.arange(h)) * np.where(alive, r, 0.0)).sum(axis=1)
+    if config.uncertainty_penalty:
+        u = torch.stack(spreads, dim=1).mean(dim=2).numpy().astype(np.float64)  # (P, H)
+        cost += config.uncertainty_penalty * np.where(alive, u, 0.0).sum(axis=1)
     return cost
 
 
