@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from distirl.bench import mpc_reference
 from distirl.cli import main as cli_main
 from distirl.cli import resolve_config
 from distirl.config import ConfigError
@@ -61,6 +62,36 @@ def test_tiny_pendulum_job_end_to_end(tmp_path):
     assert summary["eval_env_steps"] == 20 * 2 and len(summary["eval_returns"]) == 2
     assert summary["evaluations_per_plan"] <= 20
     assert np.isfinite(summary["eval_return_mean"]) and summary["model_one_step_mse"] > 0
+    # the saved model, replanned on the run's evaluation seeds, gives the run's evaluation returns
+    res = mpc_reference.main(["--model", str(tmp_path / "tiny"), "--episodes", "2"])
+    assert res["returns"] == [round(r, 2) for r in summary["eval_returns"]]
+    res = mpc_reference.main(["--model", str(tmp_path / "tiny"), "--episodes", "1", "--set", "planner.budget=10"])
+    assert res["budget"] == 10 and res["planning_ms_per_plan"] > 0
+
+
+def test_saved_dynamics_model_round_trip_and_bad_files(tmp_path):
+    cfg = DynamicsConfig(hidden=8, epochs=1)
+    m = DynamicsModel(state_dim=3, action_dim=1, config=cfg, seed=0)
+    rng = np.random.default_rng(0)
+    s, a = rng.standard_normal((64, 3)).astype(np.float32), rng.standard_normal((64, 1)).astype(np.float32)
+    m.train(s, a, s + 0.1 * a)
+    m.save(tmp_path / "m.npz")
+    m2 = DynamicsModel(state_dim=3, action_dim=1, config=cfg, seed=1)
+    m2.load(tmp_path / "m.npz")
+    assert m2.version == m.version == 1
+    np.testing.assert_array_equal(m2.predict(s, a), m.predict(s, a))
+    with pytest.raises(ValueError, match=r"'weights.0' has shape \(1, 4, 8\).*expects \(1, 4, 16\)"):
+        DynamicsModel(state_dim=3, action_dim=1, config=DynamicsConfig(hidden=16), seed=0).load(tmp_path / "m.npz")
+    w = dict(np.load(tmp_path / "m.npz"))
+    del w["out_std"]
+    np.savez(tmp_path / "bad.npz", **w)
+    with pytest.raises(ValueError, match=r"bad.npz: no 'out_std'"):
+        m2.load(tmp_path / "bad.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"junk.npz: not a readable dynamics model file"):
+        m2.load(tmp_path / "junk.npz")
+    with pytest.raises(ConfigError, match="no .*config.yaml"):
+        mpc_reference.main(["--model", str(tmp_path)])
 
 
 def test_pendulum_reward_matches_env():

@@ -2,6 +2,8 @@
 
 Summary keys: ``optimizer``, ``eval_return_mean`` / ``_std`` (10 episodes), ``planning_ms_per_step``,
 ``candidates_per_s``, ``model_one_step_mse`` and the H-step error on held-out episodes, ``env_steps``.
+The final model is written to ``checkpoints/dynamics.npz`` (``DynamicsModel.load``; ``python -m distirl.bench.mpc_reference
+--model RUN`` plans on it).
 """
 from __future__ import annotations
 
@@ -183,6 +185,7 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
     finally:
         for close in closers:
             close()
+    model.save(folder.checkpoints / "dynamics.npz")
     returns = np.array([e.ret for e in episodes])
     err_heldout = prediction_errors(model, as_pairs(mbrl.heldout), h_err) if mbrl.heldout else {}
     err_eval = prediction_errors(model, as_pairs(episodes), h_err)

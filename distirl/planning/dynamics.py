@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -198,6 +199,30 @@ class DynamicsModel:
         self._cache_stats()
         self._predict_net = None
         self.version = version
+
+    def save(self, path: str | Path) -> None:
+        """Write the trained weights and normalisers to an ``.npz`` file (no pickle)."""
+        if self.in_norm is None:
+            raise RuntimeError("the dynamics model has not been trained yet")
+        np.savez(path, version=np.int64(self.version), **self.get_weights())
+
+    def load(self, path: str | Path) -> None:
+        """Adopt the weights :meth:`save` wrote; a ValueError names the file and the missing or misshapen key."""
+        want = {k: tuple(v.shape) for k, v in self.net.state_dict().items()}
+        d_in, d_out = self.state_dim + self.action_dim, self.state_dim
+        want.update({"in_mean": (d_in,), "in_std": (d_in,), "out_mean": (d_out,), "out_std": (d_out,), "version": ()})
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                got = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{path}: not a readable dynamics model file ({exc})") from None
+        for key, shape in want.items():
+            if key not in got:
+                raise ValueError(f"{path}: no {key!r} (a file written by DynamicsModel.save has {sorted(want)})")
+            if got[key].shape != shape:
+                raise ValueError(f"{path}: {key!r} has shape {got[key].shape}, this model (hidden {self.config.hidden}, "
+                                 f"layers {self.config.layers}, ensemble {self.config.ensemble}) expects {shape}")
+        self.set_weights({k: v.astype(np.float32) for k, v in got.items() if k != "version"}, int(got["version"]))
 
 
 def prediction_errors(model: DynamicsModel, episodes: list[tuple[np.ndarray, np.ndarray]], horizon: int
