@@ -157,3 +157,15 @@ def test_cartpole_held_criterion_against_angles():
     assert second_half_deviation(held) == pytest.approx(0.15, abs=1e-6)
     assert second_half_deviation(wobble) == pytest.approx(0.3, abs=1e-6)
     assert cartpole_held([held, wobble, episode(held.obs[:, 1] * 0 + np.pi, terminated=True)]) == 1
+
+
+def test_scoring_bench_runs_both_dtypes_against_a_float32_loop():
+    from distirl.bench import mpc as bench_mpc
+
+    res = bench_mpc.main(["--hidden", "16", "--dtype", "float32,bfloat16", "--population", "20", "--horizon", "3",
+                          "--repeats", "1", "--loop-candidates", "2", "--actors", ""])
+    rows = res["scoring"]
+    assert [(r["hidden"], r["dtype"], r["population"]) for r in rows] == [(16, "float32", 20), (16, "bfloat16", 20)]
+    for r in rows:
+        assert r["batched_candidates_per_s"] > 0 and r["loop_candidates_per_s"] > 0
+        assert r["batched_over_loop"] == pytest.approx(r["batched_candidates_per_s"] / r["loop_candidates_per_s"])

@@ -3,8 +3,9 @@
 ``python -m distirl.bench.mpc [--env distirl/Qube-v0] [--hidden 64,128,256] [--population 500,2000]
 [--dtype float32,bfloat16] [--threads 1] [--repeats 5] [--actors 1,2]``
 
-Measures candidate evaluations per second of a (P, H, A) population on a dynamics MLP, batched vs the loop over
-the same model, for each listed width, prediction dtype (``model.predict_dtype``) and population; then, on the first of each, the latency of one full plan (``budget``
+Measures candidate evaluations per second of a (P, H, A) population on a dynamics MLP, batched vs the seed's
+one-candidate loop over the same weights (in float32, its fastest form), for each listed width, prediction dtype
+(``model.predict_dtype``) and population; then, on the first of each, the latency of one full plan (``budget``
 evaluations, i.e. one control step's planning) for the local batched planner, K = 1, 2 shard actors and K = 2
 independent restarts. Prints one JSON object on its last line.
 """
@@ -59,15 +60,16 @@ def trained_model(env: gym.Env, hidden: int, dtype: str = "float32") -> Dynamics
     return model
 
 
-def scoring_ratio(model: DynamicsModel, task, obs0: np.ndarray, cands: np.ndarray, *, loop_candidates: int,
-                  repeats: int) -> dict[str, float]:
-    """Candidates per second, batched (one ``sequence_cost`` call) vs the one-candidate loop, wall and CPU."""
+def scoring_ratio(model: DynamicsModel, task, obs0: np.ndarray, cands: np.ndarray, *, loop_model: DynamicsModel,
+                  loop_candidates: int, repeats: int) -> dict[str, float]:
+    """Candidates per second, batched (one ``sequence_cost`` call on ``model``) vs the one-candidate loop on
+    ``loop_model`` (the same weights in float32: the seed's way), wall and CPU."""
     p, h, _ = cands.shape
     pcfg = PlannerConfig(optimizer="rs", horizon=h, budget=p, population=p)
     out = {}
     for clock, tag in ((time.perf_counter, ""), (time.process_time, "_cpu")):
         t_batch = median_time(lambda: sequence_cost(model, task, obs0, cands, pcfg), repeats, clock)
-        t_loop = median_time(lambda: [loop_cost(model, task, obs0, cands[i]) for i in range(loop_candidates)],
+        t_loop = median_time(lambda: [loop_cost(loop_model, task, obs0, cands[i]) for i in range(loop_candidates)],
                              max(1, repeats // 2), clock)
         out[f"batched_candidates_per{tag}_s"] = p / t_batch
         out[f"loop_candidates_per{tag}_s"] = loop_candidates / t_loop
@@ -103,10 +105,12 @@ def main(argv: list[str] | None = None) -> dict:
                  "threads": args.threads, "scoring": []}
     models = {(hidden, dt): trained_model(env, hidden, dt) for hidden in hiddens for dt in dtypes}
     for (hidden, dt), m in models.items():
+        loop_model = models.get((hidden, "float32")) or trained_model(env, hidden)
         for pop in pops:
             row = {"hidden": hidden, "dtype": dt, "population": pop}
             row.update(scoring_ratio(m, task, obs0, rng.uniform(lo, hi, (pop, args.horizon, a_dim)),
-                                     loop_candidates=args.loop_candidates, repeats=args.repeats))
+                                     loop_model=loop_model, loop_candidates=args.loop_candidates,
+                                     repeats=args.repeats))
             print(json.dumps(row), file=sys.stderr, flush=True)
             res["scoring"].append(row)
     model = models[(hiddens[0], dtypes[0])]
