@@ -308,3 +308,25 @@ def test_cem_keep_mean_scores_the_current_mean(keep_mean):
         elite = x[np.argsort(quad(x))[:10]]
         mean = cem.alpha * mean + (1 - cem.alpha) * elite.mean(axis=0)
     assert len(batches) == 4
+
+
+@pytest.mark.parametrize("h", [64, 63, 2])
+@pytest.mark.parametrize("beta", [1.0, 2.0])
+def test_colored_noise_has_unit_variance_and_a_power_law_spectrum(h, beta):
+    x = O.colored_noise(np.random.default_rng(0), beta, 4000, h, 2)
+    assert x.shape == (4000, h, 2)
+    var = x.var(axis=0)                                 # per step and action dimension
+    assert np.all(np.abs(var - 1) < 0.1)
+    if h > 4:                                           # log power against log frequency has slope -beta
+        power = (np.abs(np.fft.rfft(x, axis=1)) ** 2).mean(axis=(0, 2))
+        f = np.fft.rfftfreq(h)
+        assert np.polyfit(np.log(f[1:]), np.log(power[1:]), 1)[0] == pytest.approx(-beta, abs=0.15)
+        lag1 = (x[:, 1:] * x[:, :-1]).mean()
+        assert lag1 > 0.5 if beta == 2.0 else lag1 > 0.1     # coloured noise is smooth in time
+
+
+def test_white_noise_is_the_plain_normal_stream():
+    a = O.colored_noise(np.random.default_rng(3), 0.0, 5, 7, 2)
+    np.testing.assert_array_equal(a, np.random.default_rng(3).standard_normal((5, 7, 2)))
+    with pytest.raises(ValueError, match="planner.cem.noise_beta"):
+        O.CEMConfig(noise_beta=-1.0)

@@ -113,6 +113,11 @@ def main(argv: list[str] | None = None) -> dict:
     res = {**info, "returns": [round(e.ret, 2) for e in eps], "return_mean": float(np.mean([e.ret for e in eps])),
            "terminated": int(sum(e.terminated for e in eps)), "wall_s": time.perf_counter() - t0,
            "planning_ms_per_plan": sum(e.plan_ms for e in eps) / max(1, sum(e.plans for e in eps))}
+    if info["env"].startswith("distirl/CartpoleSwing"):
+        from distirl.jobs.mpc import cartpole_held, second_half_deviation
+
+        res["held_upright"] = cartpole_held(eps)
+        res["second_half_max_deviation"] = [round(second_half_deviation(e), 3) for e in eps]
     print(json.dumps(res))
     return res
 

@@ -65,10 +65,15 @@ class CEMConfig:
     keep_mean: bool = False
     """Score the current mean as one sample of every population after the first (as iCEM, Pinneri et al. 2020,
     keeps the mean), so the smooth mean plan can win over the best noisy sample."""
+    noise_beta: float = 0.0
+    """Exponent of the samples' noise spectrum ``1/f^beta`` along the horizon (iCEM's coloured noise; 0: white,
+    2: Brownian-like, temporally smooth sequences)."""
 
     def __post_init__(self) -> None:
         if not 0 < self.elite_fraction <= 1 or self.init_std <= 0 or not 0 <= self.alpha < 1 or self.min_std < 0:
             raise ValueError(f"planner.cem: bad parameters {self}")
+        if not 0 <= self.noise_beta <= 4:
+            raise ValueError(f"planner.cem.noise_beta must be in [0, 4], got {self.noise_beta}")
 
 
 @dataclass(frozen=True)
@@ -121,6 +126,24 @@ def check_bounds(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.n
         idx = tuple(int(i) for i in bad[0])
         raise ValueError(f"bounds: lower > upper (or NaN) at index {idx}: {lo[idx]} > {hi[idx]}")
     return lo, hi
+
+
+def colored_noise(rng: np.random.Generator, beta: float, n: int, h: int, a: int) -> np.ndarray:
+    """``(n, h, a)`` Gaussian noise of unit variance per step whose power spectrum along ``h`` is ``~ 1/f^beta``
+    (Timmer and Koenig 1995: random Fourier coefficients scaled by ``f^(-beta/2)``, the zero frequency given the
+    lowest nonzero one's scale); ``beta = 0`` is plain white noise."""
+    if beta == 0 or h < 2:
+        return rng.standard_normal((n, h, a))
+    f = np.fft.rfftfreq(h)
+    s = np.maximum(f, f[1]) ** (-beta / 2)
+    re, im = rng.standard_normal((n, a, f.size)), rng.standard_normal((n, a, f.size))
+    im[..., 0] = 0.0                                     # the zero and (even h) Nyquist terms are real
+    mid = s[1:-1] if h % 2 == 0 else s[1:]
+    var = s[0] ** 2 + 4 * (mid ** 2).sum() + (s[-1] ** 2 if h % 2 == 0 else 0.0)
+    if h % 2 == 0:
+        im[..., -1] = 0.0
+    x = np.fft.irfft((re + 1j * im) * s, n=h, axis=-1) * (h / np.sqrt(var))
+    return np.moveaxis(x, -1, 1)
 
 
 def uniform(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:
@@ -338,7 +361,9 @@ class CrossEntropyMethod(Optimizer):
         first = True
         while track.left > 0:
             n = min(p, track.left)
-            x = np.clip(mean + std * rng.standard_normal((n, *lo.shape)), lo, hi)
+            noise = (colored_noise(rng, cfg.noise_beta, n, *lo.shape) if lo.ndim == 2
+                     else rng.standard_normal((n, *lo.shape)))
+            x = np.clip(mean + std * noise, lo, hi)
             if (first and init is not None) or (not first and cfg.keep_mean):
                 x[0] = mean             # the warm start at first, then (keep_mean) the current mean competes
             first = False
