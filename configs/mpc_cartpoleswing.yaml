@@ -5,6 +5,9 @@
 # 3407-3451 at 50 Hz x 40 steps (3 episodes each). The seed's 500 hidden units and 200 epochs per fit: with 256
 # units or 40 epochs the model was too coarse near upright to hold the pole (BENCHMARKS.md).
 # python launch.py --config configs/mpc_cartpoleswing.yaml --set planner.optimizer=rs|sa|abc|cem
+# (the comparison table's equal budget of 500 sequences). Holding the pole within 0.2 rad in every episode took a
+# bigger plan (30 of 30 episodes over 3 seeds, BENCHMARKS.md):
+#   --set planner.cem.keep_mean=true --set planner.budget=2000 --set planner.population=200 --set model.predict_dtype=bfloat16
 job: mpc
 run:
   name: ""
