@@ -168,4 +168,6 @@ def test_scoring_bench_runs_both_dtypes_against_a_float32_loop():
     assert [(r["hidden"], r["dtype"], r["population"]) for r in rows] == [(16, "float32", 20), (16, "bfloat16", 20)]
     for r in rows:
         assert r["batched_candidates_per_s"] > 0 and r["loop_candidates_per_s"] > 0
+        # one repeat: the paired ratio is the ratio of the two rates
         assert r["batched_over_loop"] == pytest.approx(r["batched_candidates_per_s"] / r["loop_candidates_per_s"])
+        assert r["batched_over_loop_cpu"] == pytest.approx(r["batched_candidates_per_cpu_s"] / r["loop_candidates_per_cpu_s"])

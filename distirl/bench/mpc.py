@@ -63,18 +63,32 @@ def trained_model(env: gym.Env, hidden: int, dtype: str = "float32") -> Dynamics
 def scoring_ratio(model: DynamicsModel, task, obs0: np.ndarray, cands: np.ndarray, *, loop_model: DynamicsModel,
                   loop_candidates: int, repeats: int) -> dict[str, float]:
     """Candidates per second, batched (one ``sequence_cost`` call on ``model``) vs the one-candidate loop on
-    ``loop_model`` (the same weights in float32: the seed's way), wall and CPU."""
+    ``loop_model`` (the same weights in float32: the seed's way), wall and CPU. The two are timed in turn within
+    each repeat, so both see the same machine load; the ratios are medians of the per-repeat ratios."""
     p, h, _ = cands.shape
     pcfg = PlannerConfig(optimizer="rs", horizon=h, budget=p, population=p)
-    out = {}
-    for clock, tag in ((time.perf_counter, ""), (time.process_time, "_cpu")):
-        t_batch = median_time(lambda: sequence_cost(model, task, obs0, cands, pcfg), repeats, clock)
-        t_loop = median_time(lambda: [loop_cost(loop_model, task, obs0, cands[i]) for i in range(loop_candidates)],
-                             max(1, repeats // 2), clock)
-        out[f"batched_candidates_per{tag}_s"] = p / t_batch
-        out[f"loop_candidates_per{tag}_s"] = loop_candidates / t_loop
-        out[f"batched_over_loop{tag}"] = (p / t_batch) / (loop_candidates / t_loop)
-    return out
+
+    def batch() -> None:
+        sequence_cost(model, task, obs0, cands, pcfg)
+
+    def loop() -> None:
+        for i in range(loop_candidates):
+            loop_cost(loop_model, task, obs0, cands[i])
+
+    def timed(fn) -> tuple[float, float]:
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        return time.perf_counter() - w, time.process_time() - c
+
+    batch(), loop()                                            # warm up
+    rates: dict[str, list[float]] = {}
+    for _ in range(repeats):
+        (bw, bc), (lw, lc) = timed(batch), timed(loop)
+        for tag, tb, tl in (("", bw, lw), ("_cpu", bc, lc)):
+            rates.setdefault(f"batched_candidates_per{tag}_s", []).append(p / tb)
+            rates.setdefault(f"loop_candidates_per{tag}_s", []).append(loop_candidates / tl)
+            rates.setdefault(f"batched_over_loop{tag}", []).append((p / tb) / (loop_candidates / tl))
+    return {k: statistics.median(v) for k, v in rates.items()}
 
 
 def main(argv: list[str] | None = None) -> dict:
