@@ -91,6 +91,52 @@ class EnsembleMLP(nn.Module):
         return x
 
 
+def _fused_linear_available() -> bool:
+    """Whether this torch has oneDNN's linear with a fused ReLU (``torch.ops.mkldnn._linear_pointwise``) and it
+    computes ``relu(x W^T + b)`` here."""
+    try:
+        x, w, b = torch.randn(3, 4), torch.randn(5, 4), torch.randn(5)
+        got = torch.ops.mkldnn._linear_pointwise(x, w, b, "relu", [None], "")
+        return bool(torch.allclose(got, torch.relu(x @ w.T + b), atol=1e-5))
+    except (AttributeError, RuntimeError):
+        return False
+
+
+FUSED_LINEAR = _fused_linear_available()
+"""Prediction uses oneDNN's fused linear + ReLU kernels (else the training module's batched products)."""
+
+
+class InferenceMLP:
+    """An :class:`EnsembleMLP`'s weights, copied in ``dtype``, for prediction only: ``(N, in) -> (K, N, out)``.
+
+    Batches of at least ``min_fused_rows`` run each member as a chain of oneDNN linear kernels with the bias and
+    ReLU fused into the product (where torch has them: ``FUSED_LINEAR``), which saves a pass over every hidden
+    activation; smaller batches (a kernel call costs more there) and torches without it use the module itself."""
+
+    min_fused_rows = 64
+
+    def __init__(self, net: EnsembleMLP, dtype: torch.dtype) -> None:
+        self.k = net.weights[0].shape[0]
+        self.dtype = dtype
+        self.module = copy.deepcopy(net).to(dtype) if dtype != torch.float32 else net
+        # per layer: weights (K, out, in) and biases (K, out), the layout of a linear kernel
+        self.layers = [(w.detach().to(dtype).transpose(1, 2).contiguous(), b.detach().to(dtype)[:, 0].contiguous())
+                       for w, b in zip(net.weights, net.biases)]
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        """Outputs ``(K, N, out)`` of inputs ``(N, in)`` in ``dtype`` (call under ``torch.no_grad``)."""
+        if not FUSED_LINEAR or x.shape[0] < self.min_fused_rows:
+            return self.module(x.unsqueeze(0).expand(self.k, -1, -1))
+        last = len(self.layers) - 1
+        outs = []
+        for m in range(self.k):
+            h = x
+            for i, (w, b) in enumerate(self.layers):
+                h = torch.ops.mkldnn._linear_pointwise(h, w[m], b[m], "none" if i == last else "relu", [None], "")
+            outs.append(h)
+        return torch.stack(outs)
+
+
 class DynamicsModel:
     """``s' = s + delta``, ``delta`` from K MLPs on normalised ``(s, a)``; numpy in, numpy out (float32)."""
 
@@ -105,7 +151,7 @@ class DynamicsModel:
         self.out_norm: Normaliser | None = None
         self.version = 0
         self._stats: dict[str, torch.Tensor] = {}
-        self._predict_net: EnsembleMLP | None = None      # the network in predict_dtype, made on first use
+        self._predict_net: InferenceMLP | None = None     # the network in predict_dtype, made on first use
 
     # ----- training -----------------------------------------------------------------------------
     def train(self, s: np.ndarray, a: np.ndarray, s_next: np.ndarray, epochs: int | None = None) -> float:
@@ -155,9 +201,9 @@ class DynamicsModel:
         st, k = self._stats, self.config.ensemble
         dtype = PREDICT_DTYPES[self.config.predict_dtype]
         if self._predict_net is None:
-            self._predict_net = self.net if dtype == torch.float32 else copy.deepcopy(self.net).to(dtype)
+            self._predict_net = InferenceMLP(self.net, dtype)
         x = ((torch.cat([s, a], dim=1) - st["in_mean"]) / st["in_std"]).to(dtype)
-        d = self._predict_net(x.unsqueeze(0).expand(k, -1, -1)).float() * st["out_std"] + st["out_mean"]  # (K, N, D)
+        d = self._predict_net(x).float() * st["out_std"] + st["out_mean"]                      # (K, N, D)
         if k == 1:
             return s + d[0], torch.zeros_like(s)
         return s + d.mean(dim=0), d.std(dim=0, unbiased=False)
