@@ -138,10 +138,11 @@ def colored_noise(rng: np.random.Generator, beta: float, n: int, h: int, a: int)
     s = np.maximum(f, f[1]) ** (-beta / 2)
     re, im = rng.standard_normal((n, a, f.size)), rng.standard_normal((n, a, f.size))
     im[..., 0] = 0.0                                     # the zero and (even h) Nyquist terms are real
-    mid = s[1:-1] if h % 2 == 0 else s[1:]
-    var = s[0] ** 2 + 4 * (mid ** 2).sum() + (s[-1] ** 2 if h % 2 == 0 else 0.0)
     if h % 2 == 0:
         im[..., -1] = 0.0
+    # variance of each irfft output: the real terms count once, the complex ones twice (re and im, both sides)
+    mid = s[1:-1] if h % 2 == 0 else s[1:]
+    var = s[0] ** 2 + 4 * (mid ** 2).sum() + (s[-1] ** 2 if h % 2 == 0 else 0.0)
     x = np.fft.irfft((re + 1j * im) * s, n=h, axis=-1) * (h / np.sqrt(var))
     return np.moveaxis(x, -1, 1)
 
