@@ -256,7 +256,10 @@ def test_sequence_cost_matches_one_candidate_loop(ensemble, unc):
 def test_inference_copy_matches_the_training_module(monkeypatch, ensemble, fused):
     from distirl.planning import dynamics as D
 
-    monkeypatch.setattr(D, "FUSED_LINEAR", fused and D.FUSED_LINEAR)
+    if fused:
+        assert D.fused_linear_available()                # torch 2.13's CPU build has the oneDNN kernels
+    else:
+        monkeypatch.setattr(D, "fused_linear_available", lambda: False)
     m = _small_model(4, ensemble=ensemble)
     x = torch.randn(200, 5)
     with torch.no_grad():

@@ -8,6 +8,7 @@ trained on bootstrap resamples; the prediction is their mean and their spread is
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,9 +92,10 @@ class EnsembleMLP(nn.Module):
         return x
 
 
-def _fused_linear_available() -> bool:
+@functools.cache
+def fused_linear_available() -> bool:
     """Whether this torch has oneDNN's linear with a fused ReLU (``torch.ops.mkldnn._linear_pointwise``) and it
-    computes ``relu(x W^T + b)`` here."""
+    computes ``relu(x W^T + b)`` here (checked once)."""
     try:
         x, w, b = torch.randn(3, 4), torch.randn(5, 4), torch.randn(5)
         got = torch.ops.mkldnn._linear_pointwise(x, w, b, "relu", [None], "")
@@ -102,15 +104,11 @@ def _fused_linear_available() -> bool:
         return False
 
 
-FUSED_LINEAR = _fused_linear_available()
-"""Prediction uses oneDNN's fused linear + ReLU kernels (else the training module's batched products)."""
-
-
 class InferenceMLP:
     """An :class:`EnsembleMLP`'s weights, copied in ``dtype``, for prediction only: ``(N, in) -> (K, N, out)``.
 
     Batches of at least ``min_fused_rows`` run each member as a chain of oneDNN linear kernels with the bias and
-    ReLU fused into the product (where torch has them: ``FUSED_LINEAR``), which saves a pass over every hidden
+    ReLU fused into the product (where torch has them: :func:`fused_linear_available`), which saves a pass over every hidden
     activation; smaller batches (a kernel call costs more there) and torches without it use the module itself."""
 
     min_fused_rows = 64
@@ -125,7 +123,7 @@ class InferenceMLP:
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         """Outputs ``(K, N, out)`` of inputs ``(N, in)`` in ``dtype`` (call under ``torch.no_grad``)."""
-        if not FUSED_LINEAR or x.shape[0] < self.min_fused_rows:
+        if x.shape[0] < self.min_fused_rows or not fused_linear_available():
             return self.module(x.unsqueeze(0).expand(self.k, -1, -1))
         last = len(self.layers) - 1
         outs = []
