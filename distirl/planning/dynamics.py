@@ -97,7 +97,8 @@ def fused_linear_available() -> bool:
     """Whether this torch has oneDNN's linear with a fused ReLU (``torch.ops.mkldnn._linear_pointwise``) and it
     computes ``relu(x W^T + b)`` here (checked once)."""
     try:
-        x, w, b = torch.randn(3, 4), torch.randn(5, 4), torch.randn(5)
+        x = torch.linspace(-1.0, 1.0, 12).reshape(3, 4)         # fixed values: the global RNG is not touched
+        w, b = torch.linspace(-0.5, 0.7, 20).reshape(5, 4), torch.linspace(-0.3, 0.3, 5)
         got = torch.ops.mkldnn._linear_pointwise(x, w, b, "relu", [None], "")
         return bool(torch.allclose(got, torch.relu(x @ w.T + b), atol=1e-5))
     except (AttributeError, RuntimeError):
@@ -108,14 +109,14 @@ class InferenceMLP:
     """An :class:`EnsembleMLP`'s weights, copied in ``dtype``, for prediction only: ``(N, in) -> (K, N, out)``.
 
     Batches of at least ``min_fused_rows`` run each member as a chain of oneDNN linear kernels with the bias and
-    ReLU fused into the product (where torch has them: :func:`fused_linear_available`), which saves a pass over every hidden
-    activation; smaller batches (a kernel call costs more there) and torches without it use the module itself."""
+    ReLU fused into the product (where torch has them: :func:`fused_linear_available`), which saves a pass over
+    every hidden activation; smaller batches (a kernel call costs more there) and torches without it use the
+    module itself."""
 
     min_fused_rows = 64
 
     def __init__(self, net: EnsembleMLP, dtype: torch.dtype) -> None:
         self.k = net.weights[0].shape[0]
-        self.dtype = dtype
         self.module = copy.deepcopy(net).to(dtype) if dtype != torch.float32 else net
         # per layer: weights (K, out, in) and biases (K, out), the layout of a linear kernel
         self.layers = [(w.detach().to(dtype).transpose(1, 2).contiguous(), b.detach().to(dtype)[:, 0].contiguous())
