@@ -24,6 +24,7 @@ import torch
 
 import distirl.envs  # noqa: F401
 from distirl.config import ConfigError
+from distirl.jobs.mpc import cartpole_held, eval_seed_base, make_env, planner_bounds, second_half_deviation
 from distirl.planning.dynamics import DynamicsModel, EnvModel
 from distirl.planning.loop import LocalCollector
 from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig
@@ -53,13 +54,12 @@ def physics_setup(args: argparse.Namespace, p: argparse.ArgumentParser) -> tuple
                                action_repeat=args.action_repeat, lower=lo, upper=hi)
     info = {"env": args.env, "action_repeat": args.action_repeat, "horizon": args.horizon, "optimizer": args.optimizer,
             "budget": args.budget, "population": args.population, "keep_mean": args.keep_mean, **extra}
-    return collector, [10_000_000 + i for i in range(args.episodes)], info
+    return collector, [eval_seed_base(0) + i for i in range(args.episodes)], info
 
 
 def saved_model_setup(args: argparse.Namespace) -> tuple[LocalCollector, list[int], dict]:
     """Collector planning on a run's saved model under its config (with ``--set`` overrides)."""
     from distirl.cli import resolve_config
-    from distirl.jobs.mpc import make_env, planner_bounds
 
     run = Path(args.model)
     config_path, weights = run / "config.yaml", run / "checkpoints" / "dynamics.npz"
@@ -75,7 +75,7 @@ def saved_model_setup(args: argparse.Namespace) -> tuple[LocalCollector, list[in
     planner = LocalPlanner(model=model, task=make_task(env), config=cfg.planner, lower=lo, upper=hi)
     collector = LocalCollector(env=env, controller=MPCController(planner=planner, config=cfg.planner, seed=cfg.run.seed),
                                action_repeat=cfg.env.action_repeat, lower=lo, upper=hi)
-    seeds = [10_000_000 + 1000 * cfg.run.seed + i for i in range(args.episodes)]
+    seeds = [eval_seed_base(cfg.run.seed) + i for i in range(args.episodes)]
     info = {"model": str(run), "env": cfg.env.id, "overrides": list(args.set), "action_repeat": cfg.env.action_repeat,
             "horizon": cfg.planner.horizon, "optimizer": cfg.planner.optimizer, "budget": cfg.planner.budget,
             "population": cfg.planner.population, "keep_mean": cfg.planner.cem.keep_mean,
@@ -114,8 +114,6 @@ def main(argv: list[str] | None = None) -> dict:
            "terminated": int(sum(e.terminated for e in eps)), "wall_s": time.perf_counter() - t0,
            "planning_ms_per_plan": sum(e.plan_ms for e in eps) / max(1, sum(e.plans for e in eps))}
     if info["env"].startswith("distirl/CartpoleSwing"):
-        from distirl.jobs.mpc import cartpole_held, second_half_deviation
-
         res["held_upright"] = cartpole_held(eps)
         res["second_half_max_deviation"] = [round(second_half_deviation(e), 3) for e in eps]
     print(json.dumps(res))

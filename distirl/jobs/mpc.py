@@ -127,6 +127,11 @@ def planner_bounds(cfg: MPCEnvConfig, space: gym.spaces.Box) -> tuple[np.ndarray
     return lo, hi
 
 
+def eval_seed_base(seed: int) -> int:
+    """First evaluation episode seed of run seed ``seed`` (episode i uses this + i; never trained on)."""
+    return 10_000_000 + 1000 * seed
+
+
 def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
     """Algorithm 1, then evaluation of the final controller; returns the summary keys."""
     torch.set_num_threads(cfg.torch_threads)
@@ -180,7 +185,7 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
             mbrl.train_model()
         decisions_before = sum(len(e.actions) for e in mbrl.data.episodes)
         t_eval = time.perf_counter()
-        episodes = mbrl.evaluate(base_seed=10_000_000 + 1000 * cfg.run.seed)
+        episodes = mbrl.evaluate(base_seed=eval_seed_base(cfg.run.seed))
         eval_s = time.perf_counter() - t_eval
     finally:
         for close in closers:

@@ -83,7 +83,8 @@ def sequence_cost(model: DynamicsModel, task: PlanningTask, obs0: np.ndarray, ac
     for t in range(h):
         s, spread = model.step_torch(s, a_t[:, t])
         states.append(s)
-        spreads.append(spread)
+        if config.uncertainty_penalty:
+            spreads.append(spread)
     traj = torch.stack(states, dim=1).numpy().astype(np.float64)             # (P, H + 1, D)
     d = traj.shape[2]
     nxt = traj[:, 1:].reshape(p * h, d)
