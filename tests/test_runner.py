@@ -8,9 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from distirl.actors.runner import make_backend
 from distirl.cli import main, resolve_config
+from distirl.runs import RunFolder
 from distirl.transport.channel import TrajectorySender
 from distirl.transport.wire import Message, encode
 
@@ -25,11 +27,20 @@ def test_run_folder_contract_and_resume(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     folder = Path(out.stdout.strip().splitlines()[-1])  # the last line printed is the run folder
     assert folder.parent == tmp_path
-    for name in ("config.yaml", "metrics.csv", "summary.json", "learning_curve.png", "checkpoints/last.pt"):
+    for name in ("config.yaml", "metrics.csv", "summary.json", "learning_curve.png", "checkpoints/last.pt",
+                 "checkpoints/best.pt"):
         assert (folder / name).is_file(), name
     assert list((folder / "tb").glob("events.out.tfevents.*"))
     summary = json.loads((folder / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(summary)
+    rows = RunFolder(folder, tensorboard=False).rows
+    evals = [(r["eval_return"], r["policy_version"]) for r in rows if isinstance(r.get("eval_return"), float)]
+    assert len(evals) >= 2
+    assert summary["best_eval_return"] == max(e for e, _ in evals)
+    best_version = next(v for e, v in evals if e == summary["best_eval_return"])
+    assert summary["best_eval_policy_version"] == best_version
+    best_ckpt = torch.load(folder / "checkpoints" / "best.pt", weights_only=False)
+    assert best_ckpt["version"] == best_version
     assert set(summary["versions"]) >= {"ray", "torch", "gymnasium", "mujoco"}
     assert summary["env_steps"] >= 4096
     first_version = summary["policy_version"]

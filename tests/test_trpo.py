@@ -9,7 +9,7 @@ import torch
 
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.trpo import (TRPO, TRPOConfig, backtracking_line_search, conjugate_gradient,
-                             fisher_vector_product, flat_params)
+                             fisher_vector_product, fit_value, flat_params, set_flat_params)
 from distirl.types import Batch
 
 @pytest.fixture(autouse=True)
@@ -151,3 +151,31 @@ def test_update_keeps_mean_kl_within_radius_and_improves_surrogate():
     assert float((ratio * a).mean()) > 0.0   # 0 at the old policy
     # the step taken is the full KL-scaled step or a backtracked fraction of it
     assert m["step_frac"] in [0.5 ** j for j in range(cfg.max_backtracks)]
+
+
+def test_lbfgs_value_fit_starts_afresh_on_each_batch():
+    """A fit on batch B from weights w gives the same result whether or not the optimiser fitted batch A
+    before: no curvature pairs or gradients carry over from another batch's objective."""
+    pol = tiny_policy(4)
+    cfg = TRPOConfig(vf_iters=5)
+    rng = np.random.default_rng(1)
+    xa, xb = (torch.as_tensor(rng.normal(size=(64, 2)), dtype=torch.float32) for _ in range(2))
+    ra, rb = torch.sin(3 * xa[:, 0]), xb[:, 1] ** 2
+    critic = list(pol.critic.parameters())
+    w = flat_params(critic)
+
+    def fit(x: torch.Tensor, r: torch.Tensor, opt: torch.optim.Optimizer) -> torch.Tensor:
+        fit_value(pol.critic, x, r, cfg, opt, np.random.default_rng(0))
+        return flat_params(critic)
+
+    def lbfgs() -> torch.optim.Optimizer:
+        return torch.optim.LBFGS(critic, lr=1.0, max_iter=cfg.vf_iters, line_search_fn="strong_wolfe")
+
+    fresh = fit(xb, rb, lbfgs())
+    set_flat_params(critic, w)
+    used = lbfgs()
+    fit(xa, ra, used)
+    set_flat_params(critic, w)
+    after_a = fit(xb, rb, used)
+    assert not torch.equal(fresh, w)
+    torch.testing.assert_close(after_a, fresh, rtol=0, atol=1e-6)

@@ -128,9 +128,21 @@ def _progress(total: int, initial: int, enabled: bool) -> Any:
     return tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, smoothing=0.1)
 
 
+def best_logged_eval(rows: list[dict[str, Any]]) -> tuple[float, tuple[int, int]]:
+    """The best ``eval_return`` in logged metric rows and its (env steps, policy version); -inf if none."""
+    best, at = -math.inf, (0, 0)
+    for row in rows:
+        value = row.get("eval_return")
+        if isinstance(value, (int, float)) and math.isfinite(value) and value > best:
+            best, at = float(value), (int(row.get("env_steps") or 0), int(row.get("policy_version") or 0))
+    return best, at
+
+
 def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | None = None,
           progress: bool = True) -> dict[str, Any]:
-    """Run updates until the step budget, the wall limit or the target return; return summary keys."""
+    """Run updates until the step budget, the wall limit or the target return; return summary keys.
+
+    ``checkpoints/last.pt`` holds the latest state, ``checkpoints/best.pt`` the state at the best evaluation."""
     run = cfg.run
     ckpt = folder.checkpoints / "last.pt"
     if resume is not None:
@@ -141,7 +153,8 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     env_steps0 = int(folder.rows[-1]["env_steps"] or 0) if resume is not None and folder.rows else 0
     bar = _progress(run.total_env_steps, env_steps0, progress)
     metrics: dict[str, Any] = {}
-    best, last_eval, updates, env_steps = -math.inf, math.nan, 0, env_steps0
+    best, best_at = best_logged_eval(folder.rows) if resume is not None else (-math.inf, (env_steps0, 0))
+    last_eval, updates, env_steps = math.nan, 0, env_steps0
     try:
         while env_steps < run.total_env_steps:
             metrics = backend.train_step()
@@ -153,7 +166,9 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
             metrics["env_steps_per_s"] = (env_steps - env_steps0) / max(elapsed, 1e-9)
             if updates % cfg.eval.every_updates == 0:
                 last_eval = backend.evaluate()
-                best = max(best, last_eval)
+                if last_eval > best:
+                    best, best_at = last_eval, (env_steps, int(metrics["policy_version"]))
+                    (folder.checkpoints / "best.pt").write_bytes(backend.state())
                 metrics["eval_return"] = last_eval
             folder.log(env_steps, metrics)
             if bar is not None:
@@ -174,13 +189,17 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     finally:
         if bar is not None:
             bar.close()
-    best = max(best, final_eval)
+    if final_eval > best:
+        best, best_at = final_eval, (env_steps, int(metrics.get("policy_version", 0)))
+        (folder.checkpoints / "best.pt").write_bytes(backend.state())
     folder.log(env_steps, {"env_steps": env_steps, "eval_return": final_eval,
                            "policy_version": metrics.get("policy_version", 0)})
     folder.plot("eval_return", x="step", title=f"{cfg.job} on {cfg.env.id}")
     return {
         "eval_return": final_eval,
         "best_eval_return": best,
+        "best_eval_env_steps": best_at[0],
+        "best_eval_policy_version": best_at[1],
         "env_steps": env_steps,
         "train_wall_s": wall,
         "env_steps_per_s": (env_steps - env_steps0) / max(wall, 1e-9),

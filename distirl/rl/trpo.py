@@ -165,6 +165,11 @@ def fit_value(critic: nn.Module, x: torch.Tensor, returns: torch.Tensor, config:
         return mse + config.vf_l2 * sum((w ** 2).sum() for w in weights)
 
     if config.vf_optimizer == "lbfgs":
+        # Each batch is a new objective: start L-BFGS afresh (as the seed's scipy fmin_l_bfgs_b call does).
+        # torch keeps the curvature pairs and the last gradient across step() calls, which would pair this
+        # batch's first gradient with the previous batch's last one.
+        optimizer.state.clear()
+
         def closure() -> torch.Tensor:
             optimizer.zero_grad()
             loss = objective()
