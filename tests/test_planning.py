@@ -331,31 +331,6 @@ def test_cem_keep_mean_scores_the_current_mean(keep_mean):
     assert len(batches) == 4
 
 
-def test_cem_wide_fraction_keeps_the_initial_breadth():
-    """After the first population the last wide_fraction of the samples spread with the initial std around the
-    mean, the others with the adapted (shrunk) std; the first population is unchanged."""
-    cem = O.CEMConfig(wide_fraction=0.25, init_std=0.03)
-    lo, hi = -np.ones((6, 2)) * 50, np.ones((6, 2)) * 50          # wide bounds: nothing is clipped
-    f = lambda x: ((x - 0.5) ** 2).sum(axis=(1, 2))                # noqa: E731
-    runs = []
-    for budget, c in ((3 * 400, cem), (400, O.CEMConfig(init_std=0.03))):
-        batches: list[np.ndarray] = []
-        O.make_optimizer(O.OptimizerConfig(name="cem", budget=budget, population=400, cem=c)).optimize(
-            lambda x: batches.append(x.copy()) or f(x), lo, hi, np.random.default_rng(1), None)
-        runs.append(batches)
-    batches, plain = runs
-    np.testing.assert_array_equal(batches[0], plain[0])        # the first population as without the mixture
-    init_std = std = 0.03 * 100
-    for k, x in enumerate(batches):
-        if k:
-            narrow, wide = x[:300], x[300:]
-            assert wide.std(axis=0).mean() == pytest.approx(init_std, rel=0.1)
-            assert narrow.std(axis=0).mean() == pytest.approx(std.mean(), rel=0.1)
-        elite = x[np.argsort(f(x))[:40]]                         # reference loop of the std updates
-        std = np.maximum(cem.alpha * std + (1 - cem.alpha) * elite.std(axis=0), cem.min_std * 100)
-    assert std.mean() < 0.5 * init_std                           # the adapted std did shrink
-
-
 @pytest.mark.parametrize("h", [64, 63, 2])
 @pytest.mark.parametrize("beta", [1.0, 2.0])
 def test_colored_noise_has_unit_variance_and_a_power_law_spectrum(h, beta):

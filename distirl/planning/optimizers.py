@@ -68,17 +68,12 @@ class CEMConfig:
     noise_beta: float = 0.0
     """Exponent of the samples' noise spectrum ``1/f^beta`` along the horizon (iCEM's coloured noise; 0: white,
     2: Brownian-like, temporally smooth sequences)."""
-    wide_fraction: float = 0.0
-    """Fraction of every population after the first drawn around the current mean with the initial std instead
-    of the adapted one (a defensive mixture: the search keeps some breadth while the adapted std shrinks)."""
 
     def __post_init__(self) -> None:
         if not 0 < self.elite_fraction <= 1 or self.init_std <= 0 or not 0 <= self.alpha < 1 or self.min_std < 0:
             raise ValueError(f"planner.cem: bad parameters {self}")
         if not 0 <= self.noise_beta <= 4:
             raise ValueError(f"planner.cem.noise_beta must be in [0, 4], got {self.noise_beta}")
-        if not 0 <= self.wide_fraction < 1:
-            raise ValueError(f"planner.cem.wide_fraction must be in [0, 1), got {self.wide_fraction}")
 
 
 @dataclass(frozen=True)
@@ -362,17 +357,14 @@ class CrossEntropyMethod(Optimizer):
         cfg, p = self.config.cem, self.config.population
         width = hi - lo
         mean = (lo + hi) / 2 if init is None else init.copy()
-        std = wide = cfg.init_std * width
+        std = cfg.init_std * width
         n_elite = max(1, int(round(cfg.elite_fraction * p)))
         first = True
         while track.left > 0:
             n = min(p, track.left)
             noise = (colored_noise(rng, cfg.noise_beta, n, *lo.shape) if lo.ndim == 2
                      else rng.standard_normal((n, *lo.shape)))
-            scale = np.broadcast_to(std, (n, *lo.shape)).copy()
-            if not first and cfg.wide_fraction:
-                scale[n - int(round(cfg.wide_fraction * n)):] = wide    # the last rows: the initial breadth
-            x = np.clip(mean + scale * noise, lo, hi)
+            x = np.clip(mean + std * noise, lo, hi)
             if (first and init is not None) or (not first and cfg.keep_mean):
                 x[0] = mean             # the warm start at first, then (keep_mean) the current mean competes
             first = False
