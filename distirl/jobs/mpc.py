@@ -96,11 +96,6 @@ class MPCJobConfig:
     torch_threads: int = 1
     """Torch intra-op threads in this process."""
 
-    def __post_init__(self) -> None:
-        if self.model.value.hidden and not self.planner.gamma < 1:
-            raise ValueError(f"planner.gamma must be < 1 with a terminal value (model.value.hidden = "
-                             f"{self.model.value.hidden}): the value is a discounted sum; got {self.planner.gamma}")
-
 
 def env_kwargs(cfg: MPCEnvConfig) -> dict[str, Any]:
     """Keyword arguments for ``gymnasium.make(cfg.id, ...)``, the time-limit override included."""
@@ -174,7 +169,7 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
                                    upper=hi)
     on_trained = (lambda m: pool.set_weights(m.get_weights(), m.version)) if pool is not None else None
     mbrl = ModelBasedRL(collector=collector, model=model, config=cfg.train, seed=cfg.run.seed,
-                        on_trained=on_trained, reward_fn=task.reward, gamma=cfg.planner.gamma)
+                        on_trained=on_trained)
     h_err = cfg.train.error_horizon or cfg.planner.horizon
     t_start = time.perf_counter()
     try:

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import copy
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-from distirl.planning.value import TerminalValue, ValueConfig
 
 PREDICT_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 
@@ -43,8 +42,6 @@ class DynamicsConfig:
     """Number type of predictions (planning and the error figures): ``float32``, or ``bfloat16`` (a bfloat16 copy
     of the network, products accumulated in float32 by the CPU's matrix units where it has them; the state
     update ``s + delta`` stays float32). Training is always float32."""
-    value: ValueConfig = field(default_factory=ValueConfig)
-    """The optional learned terminal value that travels with the model (``value.hidden: 0``: none)."""
 
     def __post_init__(self) -> None:
         for name in ("hidden", "layers", "ensemble", "batch_size", "epochs"):
@@ -154,8 +151,6 @@ class DynamicsModel:
         self.version = 0
         self._stats: dict[str, torch.Tensor] = {}
         self._predict_net: InferenceMLP | None = None     # the network in predict_dtype, made on first use
-        self.value = TerminalValue(state_dim=state_dim, config=config.value, seed=seed) if config.value.hidden else None
-        """The terminal value ``V(s)`` of the planner's cost (fitted by the caller: ``ModelBasedRL``), or None."""
 
     # ----- training -----------------------------------------------------------------------------
     def train(self, s: np.ndarray, a: np.ndarray, s_next: np.ndarray, epochs: int | None = None) -> float:
@@ -238,8 +233,6 @@ class DynamicsModel:
         for name, norm in (("in", self.in_norm), ("out", self.out_norm)):
             if norm is not None:
                 w[f"{name}_mean"], w[f"{name}_std"] = norm.mean, norm.std
-        if self.value is not None and self.value.trained:
-            w.update(self.value.get_weights())
         return w
 
     def set_weights(self, weights: dict[str, np.ndarray], version: int) -> None:
@@ -248,8 +241,6 @@ class DynamicsModel:
         self.net.load_state_dict(net)
         self.in_norm = Normaliser(weights["in_mean"], weights["in_std"])
         self.out_norm = Normaliser(weights["out_mean"], weights["out_std"])
-        if self.value is not None and any(k.startswith("value.") for k in weights):
-            self.value.set_weights(weights)
         self._cache_stats()
         self._predict_net = None
         self.version = version
@@ -270,10 +261,6 @@ class DynamicsModel:
                 got = {k: z[k] for k in z.files}
         except (OSError, ValueError) as exc:
             raise ValueError(f"{path}: not a readable dynamics model file ({exc})") from None
-        if any(k.startswith("value.") for k in got):
-            if self.value is None:
-                raise ValueError(f"{path}: holds a terminal value ('value.*' keys) but model.value.hidden is 0")
-            want.update(self.value.weight_shapes())
         for key, shape in want.items():
             if key not in got:
                 raise ValueError(f"{path}: no {key!r} (a file written by DynamicsModel.save has {sorted(want)})")

@@ -177,22 +177,12 @@ def as_pairs(episodes: list[Episode]) -> list[tuple[np.ndarray, np.ndarray]]:
 class ModelBasedRL:
     """Algorithm 1 as a plain object: :meth:`collect_random`, then :meth:`iteration` repeatedly, then
     :meth:`evaluate`. The collector runs the episodes; after each fit it gets the model (it refreshes remote
-    copies), and ``on_trained`` is called too (planner actors).
-
-    A model that carries a terminal value (``model.value``) has it refitted after the dynamics on the controller's
-    own episodes, with the planner's rewards ``reward_fn(s, a, s')`` discounted by ``gamma``."""
+    copies), and ``on_trained`` is called too (planner actors)."""
 
     def __init__(self, *, collector: Collector, model, config: MBRLConfig, seed: int,
-                 on_trained: Callable[[object], None] | None = None,
-                 reward_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
-                 gamma: float = 1.0) -> None:
+                 on_trained: Callable[[object], None] | None = None) -> None:
         self.collector, self.model, self.config, self.seed = collector, model, config, seed
         self.on_trained = on_trained
-        self.value = getattr(model, "value", None)
-        if self.value is not None and (reward_fn is None or not 0 < gamma < 1):
-            raise ValueError("a terminal value needs the planner's reward_fn and a discount gamma in (0, 1)")
-        self.reward_fn, self.gamma = reward_fn, gamma
-        self.controller_episodes: list[Episode] = []
         self.data = TransitionData()
         self.heldout: list[Episode] = []
         self.env_steps = 0
@@ -216,9 +206,6 @@ class ModelBasedRL:
     def train_model(self) -> float:
         """Fit the model on D_RAND + D_RL and hand it to the collector; returns the final training loss."""
         loss = self.model.train(*self.data.arrays())
-        if self.value is not None and self.controller_episodes:
-            self.value.fit([(e.obs, self.reward_fn(e.obs[:-1], e.actions, e.obs[1:]), e.terminated)
-                            for e in self.controller_episodes], self.gamma)
         self.collector.set_model(self.model)
         if self.on_trained is not None:
             self.on_trained(self.model)
@@ -231,7 +218,6 @@ class ModelBasedRL:
         for ep in eps:
             self.data.add(ep)
             self.env_steps += ep.env_steps
-        self.controller_episodes.extend(eps)
         row = {"train_loss": loss, "mpc_return": float(np.mean([e.ret for e in eps])) if eps else float("nan"),
                "env_steps": self.env_steps, "transitions": len(self.data)}
         if eps:

@@ -72,8 +72,7 @@ class PlannerConfig:
 def sequence_cost(model: DynamicsModel, task: PlanningTask, obs0: np.ndarray, actions: np.ndarray,
                   config: PlannerConfig) -> np.ndarray:
     """Cost ``(P,)`` of action sequences ``(P, H, A)`` from ``obs0``: ``-sum_t gamma^t r_t`` on the model's
-    prediction, rewards counted while no predicted state has terminated, minus ``gamma^H V(s_H)`` where the model
-    carries a trained terminal value and the sequence is alive at the end, plus the configured penalties.
+    prediction, rewards counted while no predicted state has terminated, plus the configured penalties.
 
     The model steps the whole population once per horizon step; rewards and terminations are then computed for
     all ``P x H`` predicted transitions in one call each."""
@@ -98,11 +97,6 @@ def sequence_cost(model: DynamicsModel, task: PlanningTask, obs0: np.ndarray, ac
         alive[:, 1:] = np.cumsum(died, axis=1)[:, :-1] == 0
         cost += config.terminal_penalty * (died & alive).sum(axis=1)
     cost -= ((config.gamma ** np.arange(h)) * np.where(alive, r, 0.0)).sum(axis=1)
-    value = getattr(model, "value", None)
-    if value is not None and value.trained:     # - gamma^H V(s_H) for sequences alive to the end
-        end_alive = alive[:, -1] & ~died[:, -1] if task.done is not None else alive[:, -1]
-        v_h = value.value_torch(torch.as_tensor(traj[:, -1], dtype=torch.float32)).numpy().astype(np.float64)
-        cost -= config.gamma ** h * np.where(end_alive, v_h, 0.0)
     if config.uncertainty_penalty:
         u = torch.stack(spreads, dim=1).mean(dim=2).numpy().astype(np.float64)  # (P, H)
         cost += config.uncertainty_penalty * np.where(alive, u, 0.0).sum(axis=1)
