@@ -4,10 +4,10 @@
 # CEM at this budget scored 670-683 at 25 Hz x 0.8 s against 504-592 at 50 Hz x 0.4 s (3 episodes each,
 # python -m distirl.bench.mpc_reference; BENCHMARKS.md).
 # python launch.py --config configs/mpc_ballbalancer.yaml --set planner.optimizer=rs|sa|abc|cem
-# (the comparison table's equal budget of 500 sequences). The best whole runs so far, 799.1 median of 3 seeds
-# (target 800; BENCHMARKS.md "Larger plans"): --set planner.cem.keep_mean=true --set planner.budget=8000
-#   --set planner.population=800 --set planner.horizon=30 --set planner.cem.init_std=0.2
-#   --set model.predict_dtype=bfloat16 --set model.epochs=100 --set train.iterations=10
+# (the comparison table's equal budget of 500 sequences). The runs that met the target (>= 800), 800.2 median of
+# 3 seeds (BENCHMARKS.md "BallBalancer: an ensemble of three"): --set planner.cem.keep_mean=true
+#   --set planner.budget=4000 --set planner.population=400 --set planner.horizon=30 --set planner.cem.init_std=0.2
+#   --set model.predict_dtype=bfloat16 --set model.epochs=100 --set train.iterations=10 --set model.ensemble=3
 job: mpc
 run:
   name: ""
