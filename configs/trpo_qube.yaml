@@ -2,8 +2,8 @@
 # tau/lambda 0.97, max KL 0.01, damping 0.1, L-BFGS value fit of 25 iterations, batch 18,000 steps).
 # The report's Qube converged after about 300 iterations (5.4M steps) to 5.09. A row of its MPC-versus-TRPO
 # comparison (issue 6).
-# With an entropy bonus (--set trpo.ent_coef=0.01) evaluations peaked at 4.93 (4.65M steps), then fell to 1.7
-# (BENCHMARKS.md).
+# With an entropy bonus, --set trpo.ent_coef=0.01, two seeds passed 5.0 from about 3M steps and ended at 5.43 and
+# 5.02 (best 5.51, 5.52; BENCHMARKS.md "TRPO on the Quanser robots", fourth session).
 job: trpo
 run:
   name: trpo-qube
