@@ -4,10 +4,11 @@
 # CEM at this budget scored 670-683 at 25 Hz x 0.8 s against 504-592 at 50 Hz x 0.4 s (3 episodes each,
 # python -m distirl.bench.mpc_reference; BENCHMARKS.md).
 # python launch.py --config configs/mpc_ballbalancer.yaml --set planner.optimizer=rs|sa|abc|cem
-# (the comparison table's equal budget of 500 sequences). The runs that met the target (>= 800), 800.2 median of
-# 3 seeds (BENCHMARKS.md "BallBalancer: an ensemble of three"): --set planner.cem.keep_mean=true
-#   --set planner.budget=4000 --set planner.population=400 --set planner.horizon=30 --set planner.cem.init_std=0.2
-#   --set model.predict_dtype=bfloat16 --set model.epochs=100 --set train.iterations=10 --set model.ensemble=3
+# (the comparison table's equal budget of 500 sequences). The best whole runs so far (target 800; BENCHMARKS.md
+# "Larger plans" and "BallBalancer: an ensemble of three"), 799.1 median of 3 seeds: --set planner.cem.keep_mean=true
+#   --set planner.budget=8000 --set planner.population=800 --set planner.horizon=30 --set planner.cem.init_std=0.2
+#   --set model.predict_dtype=bfloat16 --set model.epochs=100 --set train.iterations=10
+# (with --set model.ensemble=3 at 4,000 sequences: 800.2 on seeds 0-2, 797.3 on 5 seeds)
 job: mpc
 run:
   name: ""
