@@ -155,6 +155,13 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     metrics: dict[str, Any] = {}
     best, best_at = best_logged_eval(folder.rows) if resume is not None else (-math.inf, (env_steps0, 0))
     last_eval, updates, env_steps = math.nan, 0, env_steps0
+
+    def note_eval(value: float, version: int) -> None:
+        nonlocal best, best_at
+        if value > best:
+            best, best_at = value, (env_steps, version)
+            (folder.checkpoints / "best.pt").write_bytes(backend.state())
+
     try:
         while env_steps < run.total_env_steps:
             metrics = backend.train_step()
@@ -166,9 +173,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
             metrics["env_steps_per_s"] = (env_steps - env_steps0) / max(elapsed, 1e-9)
             if updates % cfg.eval.every_updates == 0:
                 last_eval = backend.evaluate()
-                if last_eval > best:
-                    best, best_at = last_eval, (env_steps, int(metrics["policy_version"]))
-                    (folder.checkpoints / "best.pt").write_bytes(backend.state())
+                note_eval(last_eval, int(metrics["policy_version"]))
                 metrics["eval_return"] = last_eval
             folder.log(env_steps, metrics)
             if bar is not None:
@@ -189,9 +194,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     finally:
         if bar is not None:
             bar.close()
-    if final_eval > best:
-        best, best_at = final_eval, (env_steps, int(metrics.get("policy_version", 0)))
-        (folder.checkpoints / "best.pt").write_bytes(backend.state())
+    note_eval(final_eval, int(metrics.get("policy_version", 0)))
     folder.log(env_steps, {"env_steps": env_steps, "eval_return": final_eval,
                            "policy_version": metrics.get("policy_version", 0)})
     folder.plot("eval_return", x="step", title=f"{cfg.job} on {cfg.env.id}")
