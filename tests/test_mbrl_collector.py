@@ -123,8 +123,9 @@ def test_mpc_job_with_rollout_workers_matches_in_process(tmp_path, ray_session):
         assert cli_main(args) == 0
         return json.loads((tmp_path / name / "summary.json").read_text())
 
-    local = run("local", [])
-    remote = run("workers", ["actors.rollout_workers=2", "actors.collector_cpus=0.5"])
+    # with a history model: the workers' controllers build the model state as the in-process one does
+    local = run("local", ["model.history=1"])
+    remote = run("workers", ["model.history=1", "actors.rollout_workers=2", "actors.collector_cpus=0.5"])
     assert remote["rollout_workers"] == 2 and local["rollout_workers"] == 0 and remote["dropped_messages"] == 0
     assert remote["unexpected_episodes"] == 0
     assert remote["env_steps"] == local["env_steps"] and remote["eval_returns"] == local["eval_returns"]

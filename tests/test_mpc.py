@@ -31,6 +31,7 @@ TINY = ["env.max_episode_steps=20", "model.hidden=16", "model.epochs=2", "planne
     ("planner.budget=5", r"planner.budget \(5\) must be >= planner.population"),
     ("env.id=distirl/NoSuchEnv-v0", "unknown env id 'distirl/NoSuchEnv-v0'"),
     ("planner.bogus=1", "unknown key 'planner.bogus'"),
+    ("model.history=-1", "model.history must be >= 0"),
 ])
 def test_bad_config_is_rejected(override, match):
     with pytest.raises(ConfigError, match=match):

@@ -71,7 +71,8 @@ class EpisodeWorker:
         obs_dim, act_dim = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
         self.model = DynamicsModel(state_dim=obs_dim, action_dim=act_dim, config=model_config)
         planner_obj = LocalPlanner(model=self.model, task=make_task(env), config=planner, lower=lower, upper=upper)
-        controller = MPCController(planner=planner_obj, config=planner)
+        controller = MPCController(planner=planner_obj, config=planner, history=model_config.history,
+                                   action_dim=act_dim)
         self.local = LocalCollector(env=env, controller=controller, action_repeat=action_repeat, lower=lower,
                                     upper=upper)
         self.sender = TrajectorySender(endpoint, transport)

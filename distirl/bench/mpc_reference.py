@@ -73,7 +73,9 @@ def saved_model_setup(args: argparse.Namespace) -> tuple[LocalCollector, list[in
                           config=cfg.model, seed=cfg.run.seed)
     model.load(weights)
     planner = LocalPlanner(model=model, task=make_task(env), config=cfg.planner, lower=lo, upper=hi)
-    collector = LocalCollector(env=env, controller=MPCController(planner=planner, config=cfg.planner, seed=cfg.run.seed),
+    controller = MPCController(planner=planner, config=cfg.planner, seed=cfg.run.seed, history=cfg.model.history,
+                               action_dim=model.action_dim)
+    collector = LocalCollector(env=env, controller=controller,
                                action_repeat=cfg.env.action_repeat, lower=lo, upper=hi)
     seeds = [eval_seed_base(cfg.run.seed) + i for i in range(args.episodes)]
     info = {"model": str(run), "env": cfg.env.id, "overrides": list(args.set), "action_repeat": cfg.env.action_repeat,

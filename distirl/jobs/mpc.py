@@ -164,7 +164,8 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
                                cpus=cfg.actors.planner_cpus, address=ctx.address)
             closers.append(pool.close)
         planner = pool or LocalPlanner(model=model, task=task, config=cfg.planner, lower=lo, upper=hi)
-        controller = MPCController(planner=planner, config=cfg.planner, seed=cfg.run.seed)
+        controller = MPCController(planner=planner, config=cfg.planner, seed=cfg.run.seed,
+                                   history=cfg.model.history, action_dim=act_dim)
         collector = LocalCollector(env=env, controller=controller, action_repeat=cfg.env.action_repeat, lower=lo,
                                    upper=hi)
     on_trained = (lambda m: pool.set_weights(m.get_weights(), m.version)) if pool is not None else None

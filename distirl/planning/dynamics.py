@@ -4,6 +4,10 @@ Nagabandi et al. 2018 ("Neural Network Dynamics for Model-Based Deep RL with Mod
 ``s_{t+1} = s_t + f_theta(s_t, a_t)``, trained by minibatch MSE on normalised targets
 ``(s_{t+1} - s_t - mu_delta) / sigma_delta``. With ``ensemble > 1`` (PETS, Chua et al. 2018) K members are
 trained on bootstrap resamples; the prediction is their mean and their spread is available to the cost.
+
+With ``history = h > 0`` the model also sees the last h observations and actions: its state is
+``z_t = (o_t, o_{t-1}, ..., o_{t-h}, a_{t-1}, ..., a_{t-h})`` (:func:`stack_history`), for observations that are
+not Markov (filtered velocities, hidden plate angles); it predicts the change of ``o_t`` and shifts the rest.
 """
 from __future__ import annotations
 
@@ -42,11 +46,15 @@ class DynamicsConfig:
     """Number type of predictions (planning and the error figures): ``float32``, or ``bfloat16`` (a bfloat16 copy
     of the network, products accumulated in float32 by the CPU's matrix units where it has them; the state
     update ``s + delta`` stays float32). Training is always float32."""
+    history: int = 0
+    """Past observations and actions in the model's input (0: ``(o_t, a_t)`` only)."""
 
     def __post_init__(self) -> None:
         for name in ("hidden", "layers", "ensemble", "batch_size", "epochs"):
             if getattr(self, name) < 1:
                 raise ValueError(f"model.{name} must be >= 1, got {getattr(self, name)}")
+        if self.history < 0:
+            raise ValueError(f"model.history must be >= 0, got {self.history}")
         if self.lr <= 0:
             raise ValueError(f"model.lr must be > 0, got {self.lr}")
         if self.predict_dtype not in PREDICT_DTYPES:
@@ -66,6 +74,30 @@ class Normaliser:
     def fit(cls, x: np.ndarray) -> "Normaliser":
         """Statistics of the rows of ``x`` (N, D)."""
         return cls(mean=x.mean(axis=0), std=np.maximum(x.std(axis=0), 1e-6))
+
+
+def stack_history(obs: np.ndarray, actions: np.ndarray, history: int) -> np.ndarray:
+    """Model states ``z_t = (o_t, o_{t-1}, ..., o_{t-h}, a_{t-1}, ..., a_{t-h})`` of one episode, ``(T_o, D (h + 1)
+    + A h)`` from observations ``(T_o, D)`` and the actions taken so far ``(T_a, A)``, ``T_o - 1 <= T_a <= T_o``
+    (an action after the last observation is not used). Before the start ``o_{-j} = o_0`` and ``a_{-j} = 0``."""
+    obs, actions = np.asarray(obs, np.float32), np.asarray(actions, np.float32)
+    t_o, h = obs.shape[0], history
+    if not t_o - 1 <= actions.shape[0] <= t_o:
+        raise ValueError(f"stack_history: {t_o} observations need {t_o - 1} or {t_o} actions, got {actions.shape[0]}")
+    if h == 0:
+        return obs
+    o = np.concatenate([np.repeat(obs[:1], h, axis=0), obs])                      # o[h + t] = o_t
+    a = np.concatenate([np.zeros((h, actions.shape[1]), np.float32), actions[:t_o - 1]])  # a[h + t] = a_t
+    cols = [o[h - j:h - j + t_o] for j in range(h + 1)] + [a[h - j:h - j + t_o] for j in range(1, h + 1)]
+    return np.concatenate(cols, axis=1)
+
+
+def shift_history(z: torch.Tensor, o_next: torch.Tensor, a: torch.Tensor, obs_dim: int, history: int) -> torch.Tensor:
+    """``z_{t+1}`` from ``z_t`` ``(N, D (h + 1) + A h)``, the next observation ``(N, D)`` and the action ``(N, A)``."""
+    if history == 0:
+        return o_next
+    d, past_obs_end = obs_dim, obs_dim * (history + 1)
+    return torch.cat([o_next, z[:, :d * history], a, z[:, past_obs_end:z.shape[1] - a.shape[1]]], dim=1)
 
 
 class EnsembleMLP(nn.Module):
@@ -137,13 +169,17 @@ class InferenceMLP:
 
 
 class DynamicsModel:
-    """``s' = s + delta``, ``delta`` from K MLPs on normalised ``(s, a)``; numpy in, numpy out (float32)."""
+    """``o' = o + delta``, ``delta`` from K MLPs on normalised ``(z, a)``; numpy in, numpy out (float32).
+
+    ``state_dim`` is the observation's D; the model state ``z`` (:func:`stack_history`) has ``z_dim`` columns,
+    the observation first (``z = o`` without history)."""
 
     def __init__(self, *, state_dim: int, action_dim: int, config: DynamicsConfig, seed: int = 0) -> None:
         torch.manual_seed(seed)
         self.config = config
         self.state_dim, self.action_dim = state_dim, action_dim
-        self.net = EnsembleMLP(k=config.ensemble, n_in=state_dim + action_dim, n_out=state_dim,
+        self.z_dim = state_dim * (config.history + 1) + action_dim * config.history
+        self.net = EnsembleMLP(k=config.ensemble, n_in=self.z_dim + action_dim, n_out=state_dim,
                                hidden=config.hidden, layers=config.layers)
         self.rng = np.random.default_rng(seed)
         self.in_norm: Normaliser | None = None
@@ -155,12 +191,16 @@ class DynamicsModel:
     # ----- training -----------------------------------------------------------------------------
     def train(self, s: np.ndarray, a: np.ndarray, s_next: np.ndarray, epochs: int | None = None) -> float:
         """Refit the normalisers and train for ``epochs`` (default ``config.epochs``) by minibatch MSE
-        on the normalised state change; returns the last epoch's mean training loss."""
+        on the normalised change of the observation; ``s`` holds model states ``(N, z_dim)``, ``s_next`` the next
+        observations (or next model states: their first D columns). Returns the last epoch's mean training loss."""
         s, a, s_next = (np.asarray(v, np.float32) for v in (s, a, s_next))
         if not (s.shape[0] == a.shape[0] == s_next.shape[0]):
             raise ValueError(f"train: states {s.shape}, actions {a.shape}, next states {s_next.shape} differ in N")
+        if s.shape[1] != self.z_dim:
+            raise ValueError(f"train: states have {s.shape[1]} columns, the model state has {self.z_dim} "
+                             f"(observation {self.state_dim}, history {self.config.history})")
         x = np.concatenate([s, a], axis=1)
-        d = s_next - s
+        d = s_next[:, :self.state_dim] - s[:, :self.state_dim]
         self.in_norm, self.out_norm = Normaliser.fit(x), Normaliser.fit(d)
         self._cache_stats()
         xt = torch.from_numpy((x - self.in_norm.mean) / self.in_norm.std).float()
@@ -194,7 +234,8 @@ class DynamicsModel:
     # ----- prediction ---------------------------------------------------------------------------
     @torch.no_grad()
     def step_torch(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean next state ``(N, D)`` and ensemble std of it ``(N, D)`` (zeros for K = 1)."""
+        """Next model state ``(N, z_dim)`` (the mean over members) and the ensemble std of the next
+        observation ``(N, D)`` (zeros for K = 1), from model states ``(N, z_dim)``."""
         if self.in_norm is None:
             raise RuntimeError("the dynamics model has not been trained yet")
         st, k = self._stats, self.config.ensemble
@@ -203,27 +244,30 @@ class DynamicsModel:
             self._predict_net = InferenceMLP(self.net, dtype)
         x = ((torch.cat([s, a], dim=1) - st["in_mean"]) / st["in_std"]).to(dtype)
         d = self._predict_net(x).float() * st["out_std"] + st["out_mean"]                      # (K, N, D)
+        o = s[:, :self.state_dim]
         if k == 1:
-            return s + d[0], torch.zeros_like(s)
-        return s + d.mean(dim=0), d.std(dim=0, unbiased=False)
+            o_next, spread = o + d[0], torch.zeros_like(o)
+        else:
+            o_next, spread = o + d.mean(dim=0), d.std(dim=0, unbiased=False)
+        return shift_history(s, o_next, a, self.state_dim, self.config.history), spread
 
     def predict(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """Next-state batch ``(N, D)`` of state and action batches."""
+        """Next model states ``(N, z_dim)`` of model state and action batches (observations without history)."""
         out, _ = self.step_torch(torch.as_tensor(np.asarray(s, np.float32)), torch.as_tensor(np.asarray(a, np.float32)))
         return out.numpy()
 
     def rollout(self, s0: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Open-loop prediction: states ``(P, H + 1, D)`` from ``s0`` (D,) or (P, D) under ``actions`` (P, H, A),
-        and the ensemble spread per step ``(P, H)`` (mean over dimensions)."""
+        """Open-loop prediction: observations ``(P, H + 1, D)`` from model state ``s0`` (z_dim,) or (P, z_dim)
+        under ``actions`` (P, H, A), and the ensemble spread per step ``(P, H)`` (mean over dimensions)."""
         p, h, _ = actions.shape
-        s = torch.as_tensor(np.broadcast_to(np.asarray(s0, np.float32), (p, self.state_dim)).copy())
+        s = torch.as_tensor(np.broadcast_to(np.asarray(s0, np.float32), (p, self.z_dim)).copy())
         a = torch.as_tensor(np.asarray(actions, np.float32))
-        out = [s]
+        out = [s[:, :self.state_dim]]
         spread = torch.zeros(p, h)
         for t in range(h):
             s, sd = self.step_torch(s, a[:, t])
             spread[:, t] = sd.mean(dim=1)
-            out.append(s)
+            out.append(s[:, :self.state_dim])
         return torch.stack(out, dim=1).numpy(), spread.numpy()
 
     # ----- weights ------------------------------------------------------------------------------
@@ -254,7 +298,7 @@ class DynamicsModel:
     def load(self, path: str | Path) -> None:
         """Adopt the weights :meth:`save` wrote; a ValueError names the file and the missing or misshapen key."""
         want = {k: tuple(v.shape) for k, v in self.net.state_dict().items()}
-        d_in, d_out = self.state_dim + self.action_dim, self.state_dim
+        d_in, d_out = self.z_dim + self.action_dim, self.state_dim
         want.update({"in_mean": (d_in,), "in_std": (d_in,), "out_mean": (d_out,), "out_std": (d_out,), "version": ()})
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -265,8 +309,9 @@ class DynamicsModel:
             if key not in got:
                 raise ValueError(f"{path}: no {key!r} (a file written by DynamicsModel.save has {sorted(want)})")
             if got[key].shape != shape:
-                raise ValueError(f"{path}: {key!r} has shape {got[key].shape}, this model (hidden {self.config.hidden}, "
-                                 f"layers {self.config.layers}, ensemble {self.config.ensemble}) expects {shape}")
+                c = self.config
+                raise ValueError(f"{path}: {key!r} has shape {got[key].shape}, this model (hidden {c.hidden}, layers "
+                                 f"{c.layers}, ensemble {c.ensemble}, history {c.history}) expects {shape}")
         self.set_weights({k: v.astype(np.float32) for k, v in got.items() if k != "version"}, int(got["version"]))
 
 
@@ -279,14 +324,16 @@ def prediction_errors(model: DynamicsModel, episodes: list[tuple[np.ndarray, np.
     Also returns both errors divided by the per-dimension variance of the states (``*_nmse``).
     """
     one, multi, states = [], [], []
+    d = model.state_dim
     for s, a in episodes:
         t_len = a.shape[0]
         states.append(s)
-        one.append(((model.predict(s[:-1], a) - s[1:]) ** 2))
+        z = stack_history(s, a, model.config.history)
+        one.append(((model.predict(z[:-1], a)[:, :d] - s[1:]) ** 2))
         if t_len >= horizon:
             starts = np.arange(t_len - horizon + 1)
             acts = np.stack([a[t:t + horizon] for t in starts])
-            pred, _ = model.rollout(s[starts], acts) if len(starts) else (None, None)
+            pred, _ = model.rollout(z[starts], acts) if len(starts) else (None, None)
             multi.append((pred[:, -1] - s[starts + horizon]) ** 2)
     var = np.maximum(np.concatenate(states).var(axis=0), 1e-12)
     one_e = np.concatenate(one)
@@ -304,7 +351,7 @@ class EnvModel:
     def __init__(self, env, action_repeat: int = 1) -> None:
         self.base = env.unwrapped
         self.repeat = action_repeat
-        self.state_dim = int(env.observation_space.shape[0])
+        self.state_dim = self.z_dim = int(env.observation_space.shape[0])
         self.action_dim = int(env.action_space.shape[0])
         self.version = 0
         self.config = DynamicsConfig(ensemble=1)

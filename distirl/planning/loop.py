@@ -18,6 +18,8 @@ from typing import Callable, Literal, Protocol
 import gymnasium as gym
 import numpy as np
 
+from distirl.planning.dynamics import stack_history
+
 
 @dataclass(frozen=True)
 class Episode:
@@ -131,10 +133,11 @@ class TransitionData:
         """Append an episode's transitions."""
         self.episodes.append(episode)
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(s (N, D), a (N, A), s' (N, D))``."""
+    def arrays(self, history: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(z (N, Z), a (N, A), o' (N, D))``: model states (:func:`stack_history`; observations for
+        ``history`` 0), actions and next observations."""
         eps = [e for e in self.episodes if e.actions.shape[0]]
-        s = np.concatenate([e.obs[:-1] for e in eps])
+        s = np.concatenate([stack_history(e.obs, e.actions, history)[:-1] for e in eps])
         a = np.concatenate([e.actions for e in eps])
         s2 = np.concatenate([e.obs[1:] for e in eps])
         return s, a, s2
@@ -205,7 +208,7 @@ class ModelBasedRL:
 
     def train_model(self) -> float:
         """Fit the model on D_RAND + D_RL and hand it to the collector; returns the final training loss."""
-        loss = self.model.train(*self.data.arrays())
+        loss = self.model.train(*self.data.arrays(self.model.config.history))
         self.collector.set_model(self.model)
         if self.on_trained is not None:
             self.on_trained(self.model)

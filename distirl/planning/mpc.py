@@ -13,7 +13,7 @@ from typing import Literal, Protocol
 import numpy as np
 import torch
 
-from distirl.planning.dynamics import DynamicsModel
+from distirl.planning.dynamics import DynamicsModel, stack_history
 from distirl.planning.optimizers import (ABCConfig, CEMConfig, OptimizerConfig, OptResult, SAConfig,
                                          make_optimizer, shift_plan)
 from distirl.planning.tasks import PlanningTask
@@ -71,18 +71,20 @@ class PlannerConfig:
 
 def sequence_cost(model: DynamicsModel, task: PlanningTask, obs0: np.ndarray, actions: np.ndarray,
                   config: PlannerConfig) -> np.ndarray:
-    """Cost ``(P,)`` of action sequences ``(P, H, A)`` from ``obs0``: ``-sum_t gamma^t r_t`` on the model's
-    prediction, rewards counted while no predicted state has terminated, plus the configured penalties.
+    """Cost ``(P,)`` of action sequences ``(P, H, A)`` from the model state ``obs0`` (the observation, followed by
+    the model's history if it has one): ``-sum_t gamma^t r_t`` on the model's prediction, rewards counted while no
+    predicted state has terminated, plus the configured penalties.
 
     The model steps the whole population once per horizon step; rewards and terminations are then computed for
     all ``P x H`` predicted transitions in one call each."""
     p, h, a_dim = actions.shape
-    s = torch.as_tensor(np.broadcast_to(np.asarray(obs0, np.float32), (p, model.state_dim)).copy())
+    d_obs = model.state_dim
+    s = torch.as_tensor(np.broadcast_to(np.asarray(obs0, np.float32), (p, model.z_dim)).copy())
     a_t = torch.as_tensor(np.asarray(actions, np.float32))
-    states, spreads = [s], []
+    states, spreads = [s[:, :d_obs]], []
     for t in range(h):
         s, spread = model.step_torch(s, a_t[:, t])
-        states.append(s)
+        states.append(s[:, :d_obs])
         if config.uncertainty_penalty:
             spreads.append(spread)
     traj = torch.stack(states, dim=1).numpy().astype(np.float64)             # (P, H + 1, D)
@@ -140,10 +142,19 @@ def check_action_bounds(lower: np.ndarray, upper: np.ndarray, action_dim: int) -
 
 
 class MPCController:
-    """Receding horizon: replan every ``replan_every`` decisions, warm-started by the shifted previous plan."""
+    """Receding horizon: replan every ``replan_every`` decisions, warm-started by the shifted previous plan.
 
-    def __init__(self, *, planner: Planner, config: PlannerConfig, seed: int = 0) -> None:
+    With ``history = h > 0`` (the model's) the planner is given the model state of :func:`stack_history`, built
+    from this episode's observations and its ``action_dim``-dimensional actions."""
+
+    def __init__(self, *, planner: Planner, config: PlannerConfig, seed: int = 0, history: int = 0,
+                 action_dim: int = 0) -> None:
+        if history < 0:
+            raise ValueError(f"MPCController: history must be >= 0, got {history}")
+        if history > 0 and action_dim < 1:
+            raise ValueError(f"MPCController: history {history} needs action_dim >= 1, got {action_dim}")
         self.planner, self.config = planner, config
+        self.history, self.action_dim = history, action_dim
         self.rng = np.random.default_rng(seed)
         self.plan_ms: list[float] = []
         self.evaluations = 0
@@ -155,19 +166,32 @@ class MPCController:
             self.rng = np.random.default_rng([seed, 2])
         self._plan: np.ndarray | None = None
         self._index = 0
+        self._obs: list[np.ndarray] = []          # this episode's observations and actions (for the history)
+        self._actions: list[np.ndarray] = []
+
+    def _model_state(self, obs: np.ndarray) -> np.ndarray:
+        if self.history == 0:
+            return obs
+        self._obs.append(obs)
+        h = self.history
+        acts = np.stack(self._actions[-h:]) if self._actions else np.zeros((0, self.action_dim), np.float32)
+        return stack_history(np.stack(self._obs[-h - 1:]), acts, h)[-1]
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The action for ``obs`` (A,), replanning when the current plan's k actions are spent."""
         k = self.config.replan_every
+        z = self._model_state(np.asarray(obs, np.float32))
         if self._plan is None or self._index >= k:
             init = None
             if self._plan is not None and self.config.warm_start:
                 init = shift_plan(self._plan, self._index)
             t0 = time.perf_counter()
-            res = self.planner.plan(np.asarray(obs, np.float32), init, self.rng)
+            res = self.planner.plan(z, init, self.rng)
             self.plan_ms.append(1e3 * (time.perf_counter() - t0))
             self.evaluations += res.evaluations
             self._plan, self._index = res.best, 0
-        a = self._plan[self._index]
+        a = self._plan[self._index].astype(np.float32)
         self._index += 1
-        return a.astype(np.float32)
+        if self.history:
+            self._actions.append(a)
+        return a
