@@ -106,7 +106,8 @@ def test_pendulum_reward_matches_env():
         obs = nxt
 
 
-def test_planner_actor_shards_equal_single_process(ray_session):
+@pytest.mark.parametrize("knots", [0, 2])
+def test_planner_actor_shards_equal_single_process(ray_session, knots):
     from distirl.actors.planner import PlannerPool
 
     env = gym.make("Pendulum-v1")
@@ -117,7 +118,7 @@ def test_planner_actor_shards_equal_single_process(ray_session):
     s = rng.uniform(-1, 1, (200, 3)).astype(np.float32)
     a = rng.uniform(-2, 2, (200, 1)).astype(np.float32)
     model.train(s, a, s + 0.1 * a)
-    pcfg = PlannerConfig(optimizer="rs", horizon=4, budget=60, population=30)
+    pcfg = PlannerConfig(optimizer="rs", horizon=4, budget=60, population=30, knots=knots)
     lo, hi = np.array([-2.0]), np.array([2.0])
     pool = PlannerPool(num_planners=2, mode="shard", env="Pendulum-v1", env_kwargs={}, model_config=mcfg,
                        planner=pcfg, lower=lo, upper=hi, state_dim=3, action_dim=1, seed=0)
@@ -136,6 +137,9 @@ def test_planner_actor_shards_equal_single_process(ray_session):
         r_rs = pool.plan(obs, None, np.random.default_rng(6))
         assert r_rs.evaluations == 60
         assert r_rs.cost == pytest.approx(float(sequence_cost(model, task, obs, r_rs.best[None], pcfg)[0]), rel=1e-6)
+        if knots:                                           # the plans are the straight lines between 2 knots
+            np.testing.assert_allclose(np.diff(r_rs.best, n=2, axis=0), 0.0, atol=1e-9)
+            np.testing.assert_allclose(np.diff(r_pool.best, n=2, axis=0), 0.0, atol=1e-9)
         with pytest.raises(Exception, match="holds model version"):
             pool.version = 99
             pool.score(obs, cands)
@@ -172,3 +176,24 @@ def test_scoring_bench_runs_both_dtypes_against_a_float32_loop():
         # one repeat: the paired ratio is the ratio of the two rates
         assert r["batched_over_loop"] == pytest.approx(r["batched_candidates_per_s"] / r["loop_candidates_per_s"])
         assert r["batched_over_loop_cpu"] == pytest.approx(r["batched_candidates_per_cpu_s"] / r["loop_candidates_per_cpu_s"])
+
+
+@pytest.mark.parametrize("env_id", ["distirl/BallBalancer-v0", "distirl/Qube-v0"])
+def test_exact_state_env_model_follows_the_environment(env_id):
+    from distirl.planning.dynamics import EnvModel
+
+    env = mpc_reference.FullStateObservation(gym.make(env_id))
+    model = EnvModel(env, action_repeat=3, full_state=True)
+    z, _ = env.reset(seed=4)
+    assert z.shape == (model.z_dim,) and model.z_dim == model.state_dim + env.unwrapped.state_dim
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        a = rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
+        pred = model.predict(z[None], a[None])[0]
+        for _ in range(3):
+            z, *_ = env.step(a)
+        np.testing.assert_allclose(pred, z, rtol=1e-5, atol=1e-6)
+    res = mpc_reference.main(["--env", "distirl/BallBalancer-v0", "--action-repeat", "10", "--horizon", "4",
+                              "--budget", "20", "--population", "10", "--knots", "2", "--exact-state",
+                              "--episodes", "1"])
+    assert res["exact_state"] and res["knots"] == 2 and 0 < res["return_mean"] <= 1000

@@ -11,7 +11,7 @@ import numpy as np
 import ray
 
 from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
-from distirl.planning.mpc import LocalPlanner, PlannerConfig, sequence_cost
+from distirl.planning.mpc import LocalPlanner, PlannerConfig, SequenceSpace, sequence_cost
 from distirl.planning.optimizers import OptResult, make_optimizer
 
 
@@ -61,9 +61,7 @@ class PlannerWorker:
                  ) -> tuple[np.ndarray, float, int]:
         """One independent optimiser run with ``budget`` evaluations: ``(best, cost, evaluations)``."""
         self._check(version)
-        opt = make_optimizer(self.config.optimizer_config(budget))
-        res = opt.optimize(lambda x: sequence_cost(self.model, self.task, obs, x, self.config),
-                           self.planner.lower, self.planner.upper, np.random.default_rng(seed), init)
+        res = self.planner.plan(obs, init, np.random.default_rng(seed), budget=budget)
         return res.best, res.cost, res.evaluations
 
     def ping(self) -> int:
@@ -99,9 +97,7 @@ class PlannerPool:
                 upper=upper, state_dim=state_dim, action_dim=action_dim, seed=seed + i)
             for i in range(num_planners)
         ]
-        h = planner.horizon
-        self.lower = np.broadcast_to(lower, (h, len(lower))).copy()
-        self.upper = np.broadcast_to(upper, (h, len(upper))).copy()
+        self.space = SequenceSpace(planner, lower, upper)
         self.optimizer = make_optimizer(planner.optimizer_config())
         self.version = -1
 
@@ -120,7 +116,7 @@ class PlannerPool:
     def plan(self, obs: np.ndarray, init: np.ndarray | None, rng: np.random.Generator) -> OptResult:
         """Best sequence from ``obs``: sharded scoring or independent restarts, by ``mode``."""
         if self.mode == "shard":
-            return self.optimizer.optimize(lambda x: self.score(obs, x), self.lower, self.upper, rng, init)
+            return self.space.search(self.optimizer, lambda x: self.score(obs, x), init, rng)
         share = self.config.budget // len(self.workers)
         seeds = rng.integers(0, 2 ** 31 - 1, len(self.workers))
         out = ray.get([w.optimize.remote(self.version, obs, init, int(s), share)

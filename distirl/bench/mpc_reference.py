@@ -1,9 +1,11 @@
 """MPC with a fixed model: the environment's own physics (``EnvModel``), or a learned model saved by an mpc run.
 
 ``python -m distirl.bench.mpc_reference --env distirl/BallBalancer-v0 --action-repeat 10 --horizon 20
---optimizer cem --budget 500 --population 100 [--episodes 3] [--set terminal_penalty=50 ...]``: the true physics
-in place of a model, the ceiling of an optimiser and planning setting (separates optimiser error from model error).
-Episodes use the mpc job's evaluation seeds of seed 0 (10,000,000 + i).
+--optimizer cem --budget 500 --population 100 [--episodes 3] [--exact-state] [--set terminal_penalty=50 ...]``: the
+true physics in place of a model, the ceiling of an optimiser and planning setting (separates optimiser error from
+model error). Without ``--exact-state`` the physics starts from a state guessed from the observation (the env's
+``obs_to_state``: filtered velocities taken for true ones); with it, from the simulator's exact state (a perfect
+model). Episodes use the mpc job's evaluation seeds of seed 0 (10,000,000 + i).
 
 ``python -m distirl.bench.mpc_reference --model runs/NAME [--episodes 10] [--set planner.budget=2000 ...]``: the
 run's final model (``checkpoints/dynamics.npz``) under its ``config.yaml`` with mpc-job overrides, on the run's
@@ -32,7 +34,20 @@ from distirl.planning.optimizers import CEMConfig
 from distirl.planning.tasks import make_task
 
 _FLOAT_KEYS = ("gamma", "terminal_penalty", "safety_scale")
-_PHYSICS_FLAGS = ("env", "action_repeat", "horizon", "optimizer", "budget", "population", "action_max", "keep_mean")
+_PHYSICS_FLAGS = ("env", "action_repeat", "horizon", "optimizer", "budget", "population", "action_max", "keep_mean",
+                  "init_std", "knots", "exact_state")
+
+
+class FullStateObservation(gym.ObservationWrapper):
+    """Observes ``(obs, exact simulator state)`` of a Quanser environment (for ``EnvModel(full_state=True)``)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        width = env.observation_space.shape[0] + env.unwrapped.state_dim
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (width,), np.float32)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return np.concatenate([observation, self.env.unwrapped.state]).astype(np.float32)
 
 
 def physics_setup(args: argparse.Namespace, p: argparse.ArgumentParser) -> tuple[LocalCollector, list[int], dict]:
@@ -44,16 +59,23 @@ def physics_setup(args: argparse.Namespace, p: argparse.ArgumentParser) -> tuple
             p.error(f"--set {item}: key must be one of {_FLOAT_KEYS}")
         extra[key] = float(value)
     env = gym.make(args.env)
+    if args.exact_state:
+        if not hasattr(env.unwrapped, "dynamics"):
+            p.error(f"--exact-state: {args.env} has no batch physics (the distirl/ Quanser ids have)")
+        env = FullStateObservation(env)
     lo, hi = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
     if args.action_max:
         lo, hi = np.full_like(lo, -args.action_max), np.full_like(hi, args.action_max)
-    cfg = PlannerConfig(optimizer=args.optimizer, horizon=args.horizon, budget=args.budget,
-                        population=args.population, cem=CEMConfig(keep_mean=args.keep_mean), **extra)
-    planner = LocalPlanner(model=EnvModel(env, args.action_repeat), task=make_task(env), config=cfg, lower=lo, upper=hi)
+    cfg = PlannerConfig(optimizer=args.optimizer, horizon=args.horizon, budget=args.budget, knots=args.knots,
+                        population=args.population, cem=CEMConfig(keep_mean=args.keep_mean, init_std=args.init_std),
+                        **extra)
+    model = EnvModel(env, args.action_repeat, full_state=args.exact_state)
+    planner = LocalPlanner(model=model, task=make_task(env), config=cfg, lower=lo, upper=hi)
     collector = LocalCollector(env=env, controller=MPCController(planner=planner, config=cfg),
                                action_repeat=args.action_repeat, lower=lo, upper=hi)
     info = {"env": args.env, "action_repeat": args.action_repeat, "horizon": args.horizon, "optimizer": args.optimizer,
-            "budget": args.budget, "population": args.population, "keep_mean": args.keep_mean, **extra}
+            "budget": args.budget, "population": args.population, "keep_mean": args.keep_mean,
+            "init_std": args.init_std, "knots": args.knots, "exact_state": args.exact_state, **extra}
     return collector, [eval_seed_base(0) + i for i in range(args.episodes)], info
 
 
@@ -97,6 +119,9 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--action-max", type=float, default=0.0, help="planner bounds +-this (0: the action space)")
     p.add_argument("--keep-mean", action="store_true", help="CEM scores its current mean in every population")
+    p.add_argument("--init-std", type=float, default=CEMConfig().init_std, help="CEM's first std (fraction of range)")
+    p.add_argument("--knots", type=int, default=0, help="planner.knots (0: every step's action is searched)")
+    p.add_argument("--exact-state", action="store_true", help="plan from the simulator's exact state")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help=f"physics: planner settings among {_FLOAT_KEYS}; --model: mpc job config keys")
     args = p.parse_args(argv)

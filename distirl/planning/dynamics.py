@@ -345,30 +345,39 @@ def prediction_errors(model: DynamicsModel, episodes: list[tuple[np.ndarray, np.
 
 
 class EnvModel:
-    """The environment's own batch physics behind the :class:`DynamicsModel` prediction interface
-    (``obs -> state -> dynamics^repeat -> obs``): a reference that separates optimiser quality from model error."""
+    """The environment's own batch physics behind the :class:`DynamicsModel` prediction interface: a reference
+    that separates optimiser quality from model error.
 
-    def __init__(self, env, action_repeat: int = 1) -> None:
+    From observations (``obs -> state -> dynamics^repeat -> obs``; ``obs_to_state`` guesses what the observation
+    hides), or with ``full_state`` from model states ``z = (obs, exact simulator state)`` (the planner's ceiling
+    with a perfect model; the environment must then be wrapped to observe ``z``)."""
+
+    def __init__(self, env, action_repeat: int = 1, full_state: bool = False) -> None:
         self.base = env.unwrapped
-        self.repeat = action_repeat
-        self.state_dim = self.z_dim = int(env.observation_space.shape[0])
+        self.repeat, self.full_state = action_repeat, full_state
+        self.state_dim = int(self.base.observation_space.shape[0])
+        self.z_dim = self.state_dim + (self.base.state_dim if full_state else 0)
         self.action_dim = int(env.action_space.shape[0])
         self.version = 0
         self.config = DynamicsConfig(ensemble=1)
 
     def step_torch(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Next observation batch of the true dynamics and zero spread."""
-        x = self.base.obs_to_state(s.numpy().astype(np.float64))
+        """Next model state batch of the true dynamics and zero spread."""
+        z = s.numpy().astype(np.float64)
+        x = z[:, self.state_dim:] if self.full_state else self.base.obs_to_state(z)
         u = a.numpy().astype(np.float64)
         for _ in range(self.repeat):
             x = self.base.dynamics(x, u)
-        nxt = torch.from_numpy(self.base.state_to_obs(x).astype(np.float32))
-        return nxt, torch.zeros_like(nxt)
+        nxt = self.base.state_to_obs(x)
+        if self.full_state:
+            nxt = np.concatenate([nxt, x], axis=1)
+        nxt = torch.from_numpy(nxt.astype(np.float32))
+        return nxt, torch.zeros(len(nxt), self.state_dim)
 
     def train(self, *args, **kwargs) -> float:
         """Nothing to learn."""
         return 0.0
 
     def predict(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """Next observations ``(N, D)``."""
+        """Next model states ``(N, z_dim)``."""
         return self.step_torch(torch.as_tensor(np.asarray(s, np.float32)), torch.as_tensor(np.asarray(a, np.float32)))[0].numpy()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Callable, Literal, Protocol
 
 import numpy as np
 import torch
@@ -43,6 +43,9 @@ class PlannerConfig:
     """The planner treats states outside the termination box shrunk by this factor as terminal (<= 1)."""
     uncertainty_penalty: float = 0.0
     """Cost per unit of ensemble spread (mean std of the predicted state) summed over the horizon."""
+    knots: int = 0
+    """0: the optimiser chooses every step's action; K in [2, horizon]: it chooses K knots, evenly spaced over
+    the horizon, and the steps between them are linearly interpolated (a smaller search space)."""
     sa: SAConfig = field(default_factory=SAConfig)
     """Simulated annealing parameters."""
     abc: ABCConfig = field(default_factory=ABCConfig)
@@ -61,6 +64,8 @@ class PlannerConfig:
             raise ValueError(f"planner.safety_scale must be in (0, 1], got {self.safety_scale}")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"planner.gamma must be in (0, 1], got {self.gamma}")
+        if self.knots != 0 and not 2 <= self.knots <= self.horizon:
+            raise ValueError(f"planner.knots must be 0 or in [2, horizon={self.horizon}], got {self.knots}")
         self.optimizer_config()     # budget/population checks with the planner's key names
 
     def optimizer_config(self, budget: int | None = None) -> OptimizerConfig:
@@ -105,6 +110,48 @@ def sequence_cost(model: DynamicsModel, task: PlanningTask, obs0: np.ndarray, ac
     return cost
 
 
+def knot_matrix(horizon: int, knots: int) -> np.ndarray:
+    """``W (H, K)``: the plan ``W @ x`` interpolates knots ``x (K, A)`` placed at steps ``linspace(0, H - 1, K)``
+    linearly (each row is a convex combination of two neighbouring knots)."""
+    t_k = np.linspace(0.0, horizon - 1, knots)
+    w = np.zeros((horizon, knots))
+    for t in range(horizon):
+        j = min(int(np.searchsorted(t_k, t, side="right")) - 1, knots - 2)
+        f = (t - t_k[j]) / (t_k[j + 1] - t_k[j])
+        w[t, j], w[t, j + 1] = 1.0 - f, f
+    return w
+
+
+class SequenceSpace:
+    """What the optimiser searches: the H actions themselves, or ``planner.knots`` knots that
+    :func:`knot_matrix` interpolates. Knots inside the bounds give plans inside them."""
+
+    def __init__(self, config: PlannerConfig, lower: np.ndarray, upper: np.ndarray) -> None:
+        h, k = config.horizon, config.knots
+        self.w = knot_matrix(h, k) if k else None
+        self.w_pinv = np.linalg.pinv(self.w) if k else None
+        rows = k or h
+        self.lower = np.broadcast_to(lower, (rows, len(lower))).copy()
+        self.upper = np.broadcast_to(upper, (rows, len(upper))).copy()
+
+    def expand(self, x: np.ndarray) -> np.ndarray:
+        """Plans ``(P, H, A)`` of searched points ``(P, rows, A)``."""
+        return x if self.w is None else np.einsum("hk,pka->pha", self.w, x)
+
+    def encode(self, plan: np.ndarray | None) -> np.ndarray | None:
+        """The searched point whose plan is nearest ``plan (H, A)`` in least squares (a warm start; the optimiser
+        clips it to the bounds)."""
+        if plan is None or self.w is None:
+            return plan
+        return self.w_pinv @ plan
+
+    def search(self, optimizer, cost: Callable[[np.ndarray], np.ndarray], init: np.ndarray | None,
+               rng: np.random.Generator) -> OptResult:
+        """Run ``optimizer`` on plan costs ``cost((P, H, A)) -> (P,)`` in this space; the result is a plan."""
+        res = optimizer.optimize(lambda x: cost(self.expand(x)), self.lower, self.upper, rng, self.encode(init))
+        return OptResult(best=self.expand(res.best[None])[0], cost=res.cost, evaluations=res.evaluations)
+
+
 class Planner(Protocol):
     """Finds an action sequence from an observation: local, or spread over planner actors."""
 
@@ -117,16 +164,17 @@ class LocalPlanner:
     def __init__(self, *, model: DynamicsModel, task: PlanningTask, config: PlannerConfig, lower: np.ndarray,
                  upper: np.ndarray) -> None:
         self.model, self.task, self.config = model, task, config
-        self.lower = np.broadcast_to(lower, (config.horizon, len(lower))).copy()
-        self.upper = np.broadcast_to(upper, (config.horizon, len(upper))).copy()
+        self.space = SequenceSpace(config, lower, upper)
         self.optimizer = make_optimizer(config.optimizer_config())
 
-    def plan(self, obs: np.ndarray, init: np.ndarray | None, rng: np.random.Generator) -> OptResult:
-        """Best sequence from ``obs`` within the budget."""
+    def plan(self, obs: np.ndarray, init: np.ndarray | None, rng: np.random.Generator,
+             budget: int | None = None) -> OptResult:
+        """Best sequence from ``obs`` within the budget (``budget`` overrides the config's)."""
         def cost(x: np.ndarray) -> np.ndarray:
             return sequence_cost(self.model, self.task, obs, x, self.config)
 
-        return self.optimizer.optimize(cost, self.lower, self.upper, rng, init)
+        opt = self.optimizer if budget is None else make_optimizer(self.config.optimizer_config(budget))
+        return self.space.search(opt, cost, init, rng)
 
 
 def check_action_bounds(lower: np.ndarray, upper: np.ndarray, action_dim: int) -> tuple[np.ndarray, np.ndarray]:
