@@ -197,3 +197,29 @@ def test_exact_state_env_model_follows_the_environment(env_id):
                               "--budget", "20", "--population", "10", "--knots", "2", "--exact-state",
                               "--episodes", "1"])
     assert res["exact_state"] and res["knots"] == 2 and 0 < res["return_mean"] <= 1000
+
+
+def test_open_loop_search_beats_doing_nothing_and_plays_its_plan():
+    from distirl.bench import open_loop
+    from distirl.planning.dynamics import EnvModel
+
+    env = mpc_reference.FullStateObservation(gym.make("distirl/BallBalancer-v0", max_episode_steps=200))
+    model = EnvModel(env, action_repeat=10, full_state=True)
+    task = make_task(env)
+    z0, _ = env.reset(seed=3)
+    plan = open_loop.best_open_loop_plan(env, model, z0, decisions=20, knots=4, iterations=10, population=50,
+                                         terminal_penalty=50.0, seed=3)
+    assert plan.shape == (20, 2) and np.all(np.abs(plan) <= 5.0)
+    cfg = PlannerConfig(horizon=20, budget=1, population=1, terminal_penalty=50.0)
+    cost, idle = sequence_cost(model, task, z0, np.stack([plan, np.zeros_like(plan)]), cfg)
+    assert cost < idle
+    # the planner's rewards are the environment's at the decision steps; play() sums every step's
+    env.reset(seed=3)
+    decision_rewards, all_rewards = [], []
+    for a in plan:
+        for _ in range(10):
+            _, r, *_ = env.step(a.astype(np.float32))
+            all_rewards.append(r)
+        decision_rewards.append(r)
+    assert -cost == pytest.approx(sum(decision_rewards), rel=1e-4)
+    assert open_loop.play(env, plan, 3, 10) == pytest.approx(sum(all_rewards), rel=1e-9)
