@@ -8,7 +8,10 @@
 # "Larger plans" and "BallBalancer: an ensemble of three"), 799.1 median of 3 seeds: --set planner.cem.keep_mean=true
 #   --set planner.budget=8000 --set planner.population=800 --set planner.horizon=30 --set planner.cem.init_std=0.2
 #   --set model.predict_dtype=bfloat16 --set model.epochs=100 --set train.iterations=10
-# (with --set model.ensemble=3 at 4,000 sequences: 800.2 on seeds 0-2, 797.3 on 5 seeds)
+# (with --set model.ensemble=3 at 4,000 sequences: 800.2 on seeds 0-2, 797.3 on 5 seeds). Above 800 on 5 seeds
+# (803.9; BENCHMARKS.md "BallBalancer: the planner, not the model, is the limit"): whole runs at 4,000 sequences,
+# population 400, with --set model.history=1, their saved models replanned at --set planner.budget=16000
+# --set planner.population=800 --set planner.safety_scale=0.9 (python -m distirl.bench.mpc_reference --model ...)
 job: mpc
 run:
   name: ""
