@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from distirl.planning.dynamics import DynamicsModel, stack_history
-from distirl.planning.optimizers import (ABCConfig, CEMConfig, OptimizerConfig, OptResult, SAConfig,
+from distirl.planning.optimizers import (ABCConfig, CEMConfig, Optimizer, OptimizerConfig, OptResult, SAConfig,
                                          make_optimizer, shift_plan)
 from distirl.planning.tasks import PlanningTask
 
@@ -145,7 +145,7 @@ class SequenceSpace:
             return plan
         return self.w_pinv @ plan
 
-    def search(self, optimizer, cost: Callable[[np.ndarray], np.ndarray], init: np.ndarray | None,
+    def search(self, optimizer: Optimizer, cost: Callable[[np.ndarray], np.ndarray], init: np.ndarray | None,
                rng: np.random.Generator) -> OptResult:
         """Run ``optimizer`` on plan costs ``cost((P, H, A)) -> (P,)`` in this space; the result is a plan."""
         res = optimizer.optimize(lambda x: cost(self.expand(x)), self.lower, self.upper, rng, self.encode(init))
