@@ -56,3 +56,11 @@ def test_bad_knots_are_rejected():
     for k in (1, 31, -1):
         with pytest.raises(ValueError, match=r"planner.knots must be 0 or in \[2, horizon=30\]"):
             PlannerConfig(horizon=30, knots=k)
+
+
+def test_reference_bench_rejects_bad_knots_by_name(capsys):
+    from distirl.bench import mpc_reference
+
+    with pytest.raises(SystemExit):
+        mpc_reference.main(["--env", "distirl/BallBalancer-v0", "--horizon", "4", "--knots", "9", "--episodes", "1"])
+    assert "planner.knots must be 0 or in [2, horizon=4], got 9" in capsys.readouterr().err

@@ -66,9 +66,12 @@ def physics_setup(args: argparse.Namespace, p: argparse.ArgumentParser) -> tuple
     lo, hi = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
     if args.action_max:
         lo, hi = np.full_like(lo, -args.action_max), np.full_like(hi, args.action_max)
-    cfg = PlannerConfig(optimizer=args.optimizer, horizon=args.horizon, budget=args.budget, knots=args.knots,
-                        population=args.population, cem=CEMConfig(keep_mean=args.keep_mean, init_std=args.init_std),
-                        **extra)
+    try:
+        cfg = PlannerConfig(optimizer=args.optimizer, horizon=args.horizon, budget=args.budget, knots=args.knots,
+                            population=args.population,
+                            cem=CEMConfig(keep_mean=args.keep_mean, init_std=args.init_std), **extra)
+    except ValueError as exc:
+        p.error(str(exc))
     model = EnvModel(env, args.action_repeat, full_state=args.exact_state)
     planner = LocalPlanner(model=model, task=make_task(env), config=cfg, lower=lo, upper=hi)
     collector = LocalCollector(env=env, controller=MPCController(planner=planner, config=cfg),

@@ -7,6 +7,7 @@ out through ``f_theta``; the first action (here: the first ``replan_every``) is 
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable, Literal, Protocol
 
@@ -214,16 +215,17 @@ class MPCController:
             self.rng = np.random.default_rng([seed, 2])
         self._plan: np.ndarray | None = None
         self._index = 0
-        self._obs: list[np.ndarray] = []          # this episode's observations and actions (for the history)
-        self._actions: list[np.ndarray] = []
+        # this episode's last h + 1 observations and h actions (for the history)
+        self._obs: deque[np.ndarray] = deque(maxlen=self.history + 1)
+        self._actions: deque[np.ndarray] = deque(maxlen=max(self.history, 1))
 
     def _model_state(self, obs: np.ndarray) -> np.ndarray:
         if self.history == 0:
             return obs
         self._obs.append(obs)
         h = self.history
-        acts = np.stack(self._actions[-h:]) if self._actions else np.zeros((0, self.action_dim), np.float32)
-        return stack_history(np.stack(self._obs[-h - 1:]), acts, h)[-1]
+        acts = np.stack(self._actions) if self._actions else np.zeros((0, self.action_dim), np.float32)
+        return stack_history(np.stack(self._obs), acts, h)[-1]
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The action for ``obs`` (A,), replanning when the current plan's k actions are spent."""
