@@ -17,11 +17,22 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "default.yaml"
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def train_parser() -> argparse.ArgumentParser:
     """Arguments of a training run."""
     p = argparse.ArgumentParser(prog="launch.py", description="Train or solve one distirl job.")
     p.add_argument("--config", help=f"YAML config (default: {DEFAULT_CONFIG.relative_to(REPO_ROOT)})")
-    p.add_argument("--workers", type=int, help="number of rollout workers (overrides the config)")
+    p.add_argument("--workers", type=positive_int, help="number of rollout workers (overrides the config)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set run.seed=3 (repeatable)")
     p.add_argument("--address", help="join a running Ray cluster ('auto' for the local one)")

@@ -11,6 +11,8 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
+from distirl.hardware import cpu_info
+
 
 def library_versions() -> dict[str, str]:
     """Versions of the libraries a result depends on (those importable here)."""
@@ -94,10 +96,11 @@ class RunFolder:
         return self._tb
 
     def write_summary(self, summary: Mapping[str, Any]) -> dict[str, Any]:
-        """Write ``summary.json`` with the job's keys plus wall time and library versions."""
+        """Write ``summary.json`` with the job's keys plus wall time, library versions and the CPU."""
         out = {"wall_s": round(time.time() - self.started, 3)}
         out.update({k: _jsonable(v) for k, v in summary.items()})
         out.setdefault("versions", library_versions())
+        out.setdefault("cpu", cpu_info())
         (self.path / "summary.json").write_text(json.dumps(out, indent=2, sort_keys=True))
         return out
 

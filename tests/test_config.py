@@ -76,3 +76,19 @@ def test_cli_reports_config_errors_before_running(tmp_path, capsys):
     assert main(["--config", str(p), "--out", str(tmp_path / "runs")]) == 2
     assert "run.sed" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "two"])
+def test_workers_below_one_is_a_usage_error_naming_the_flag(tmp_path, capsys, value):
+    with pytest.raises(SystemExit) as exc:
+        main(["--config", "configs/cartpole_ppo.yaml", "--workers", value, "--out", str(tmp_path)])
+    assert exc.value.code == 2 and "--workers" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())                 # nothing started, no run folder
+
+
+def test_job_context_keeps_an_explicit_worker_count():
+    from distirl.jobs import JobContext
+
+    assert JobContext(workers=1).num_workers(4) == 1 and JobContext().num_workers(4) == 4
+    with pytest.raises(ConfigError, match="--workers"):
+        JobContext(workers=0)

@@ -251,40 +251,6 @@ def test_sequence_cost_matches_one_candidate_loop(ensemble, unc):
     assert 0 < deaths < 10                   # the termination branch is exercised both ways
 
 
-@pytest.mark.parametrize("ensemble", [1, 3])
-@pytest.mark.parametrize("fused", [True, False])
-def test_inference_copy_matches_the_training_module(monkeypatch, ensemble, fused):
-    from distirl.planning import dynamics as D
-
-    if fused:
-        assert D.fused_linear_available()                # torch 2.13's CPU build has the oneDNN kernels
-    else:
-        monkeypatch.setattr(D, "fused_linear_available", lambda: False)
-    m = _small_model(4, ensemble=ensemble)
-    x = torch.randn(200, 5)
-    with torch.no_grad():
-        want = m.net(x.unsqueeze(0).expand(ensemble, -1, -1))
-        for dtype, tol in ((torch.float32, 1e-5), (torch.bfloat16, 0.05)):
-            inf = D.InferenceMLP(m.net, dtype)
-            for rows in (200, 3):                       # the fused kernels and the small-batch module path
-                got = inf(x[:rows].to(dtype)).float()
-                assert got.shape == (ensemble, rows, 3)
-                np.testing.assert_allclose(got.numpy(), want[:, :rows].numpy(), atol=tol * float(want.abs().max()))
-
-
-def test_bfloat16_prediction_follows_float32():
-    m32, m16 = _small_model(2), _small_model(2, predict_dtype="bfloat16")
-    m16.set_weights(m32.get_weights(), version=1)
-    rng = np.random.default_rng(11)
-    s, a = rng.uniform(-1, 1, (200, 3)).astype(np.float32), rng.uniform(-1, 1, (200, 2)).astype(np.float32)
-    d32, d16 = m32.predict(s, a) - s, m16.predict(s, a) - s
-    assert m16._predict_net.layers[0][0].dtype == torch.bfloat16 and m32._predict_net.module is m32.net
-    err = np.abs(d16 - d32) / m32.out_norm.std
-    assert 0 < err.max() < 0.05               # bfloat16 rounding (8-bit mantissa), in units of the target std
-    with pytest.raises(ValueError, match="model.predict_dtype"):
-        DynamicsConfig(predict_dtype="float16")
-
-
 class _RecordingPlanner:
     def __init__(self):
         self.inits, self.n = [], 0

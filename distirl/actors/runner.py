@@ -219,7 +219,7 @@ def run_rl_job(cfg: RLJobConfig, folder: Any, ctx: Any, learner_extra: dict[str,
     """Entry point of RL jobs: pick the backend from the context, train, close.
 
     Callers validate their inputs (demonstrations, checkpoints) before this starts any actor."""
-    num_workers = ctx.workers or cfg.workers.num_workers
+    num_workers = ctx.num_workers(cfg.workers.num_workers)
     backend = make_backend(cfg, num_workers=num_workers, serial=ctx.serial, address=ctx.address,
                            learner_extra=learner_extra)
     progress = os.environ.get("DISTIRL_NO_PROGRESS", "0") != "1"

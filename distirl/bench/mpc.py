@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 import distirl.envs  # noqa: F401
+from distirl.hardware import cpu_info
 from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
 from distirl.planning.mpc import LocalPlanner, PlannerConfig, sequence_cost
 from distirl.planning.tasks import make_task
@@ -115,13 +116,13 @@ def main(argv: list[str] | None = None) -> dict:
     lo, hi = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
     obs0, _ = env.reset(seed=0)
     dtypes = args.dtype.split(",")
-    res: dict = {"env": args.env, "horizon": args.horizon, "budget": args.budget, "repeats": args.repeats,
+    res: dict = {"cpu": cpu_info(), "env": args.env, "horizon": args.horizon, "budget": args.budget, "repeats": args.repeats,
                  "threads": args.threads, "scoring": []}
     models = {(hidden, dt): trained_model(env, hidden, dt) for hidden in hiddens for dt in dtypes}
     for (hidden, dt), m in models.items():
         loop_model = models.get((hidden, "float32")) or trained_model(env, hidden)
         for pop in pops:
-            row = {"hidden": hidden, "dtype": dt, "population": pop}
+            row = {"hidden": hidden, "dtype": dt, "path": m.predict_path, "population": pop}
             row.update(scoring_ratio(m, task, obs0, rng.uniform(lo, hi, (pop, args.horizon, a_dim)),
                                      loop_model=loop_model, loop_candidates=args.loop_candidates,
                                      repeats=args.repeats))

@@ -106,7 +106,7 @@ def saved_model_setup(args: argparse.Namespace) -> tuple[LocalCollector, list[in
     info = {"model": str(run), "env": cfg.env.id, "overrides": list(args.set), "action_repeat": cfg.env.action_repeat,
             "horizon": cfg.planner.horizon, "optimizer": cfg.planner.optimizer, "budget": cfg.planner.budget,
             "population": cfg.planner.population, "keep_mean": cfg.planner.cem.keep_mean,
-            "predict_dtype": cfg.model.predict_dtype}
+            "predict_dtype": cfg.model.predict_dtype, "predict_path": model.predict_path}
     return collector, seeds, info
 
 

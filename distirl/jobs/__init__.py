@@ -48,6 +48,14 @@ class JobContext:
     resume: Path | None = None
     """``--resume``: run folder to continue from its last checkpoint."""
 
+    def __post_init__(self) -> None:
+        if self.workers is not None and self.workers < 1:
+            raise ConfigError(f"--workers must be >= 1, got {self.workers}")
+
+    def num_workers(self, configured: int) -> int:
+        """``--workers`` where it was given, else ``configured``."""
+        return configured if self.workers is None else self.workers
+
 
 @dataclass(frozen=True)
 class Job:

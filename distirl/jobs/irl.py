@@ -282,7 +282,7 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
     if m.estimator == "ray" and not ctx.serial:
         from distirl.actors.mdp_estimation import estimate_counts_ray
 
-        counts = estimate_counts_ray(spec.samples_per_cell, spec.seed, workers=ctx.workers or 2,
+        counts = estimate_counts_ray(spec.samples_per_cell, spec.seed, workers=ctx.num_workers(2),
                                      address=ctx.address)
     else:
         counts = mc.sample_cell_transitions(range(mc.N_CELLS), spec.samples_per_cell, spec.seed)

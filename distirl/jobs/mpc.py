@@ -1,7 +1,7 @@
 """``job: mpc``: learned-dynamics MPC (Nagabandi et al. 2018) with RS / SA / ABC / CEM, optionally on planner actors.
 
 Summary keys: ``optimizer``, ``eval_return_mean`` / ``_std`` (10 episodes), ``planning_ms_per_step``,
-``candidates_per_s``, ``model_one_step_mse`` and the H-step error on held-out episodes, ``env_steps``.
+``candidates_per_s``, ``predict_path`` (how the model predicts on this CPU), ``model_one_step_mse`` and the H-step error on held-out episodes, ``env_steps``.
 The final model is written to ``checkpoints/dynamics.npz`` (``DynamicsModel.load``; ``python -m distirl.bench.mpc_reference
 --model RUN`` plans on it).
 """
@@ -215,6 +215,7 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
         "model_error_heldout_random": err_heldout,
         "model_error_eval_episodes": err_eval,
         "error_horizon": h_err,
+        "predict_path": model.predict_path,
         "train_transitions": len(mbrl.data),
         "decisions_before_eval": decisions_before,
         "planner_actors": cfg.actors.num_planners,

@@ -11,8 +11,6 @@ not Markov (filtered velocities, hidden plate angles); it predicts the change of
 """
 from __future__ import annotations
 
-import copy
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,8 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-
-PREDICT_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+from distirl.planning.inference import PREDICT_DTYPES, InferenceMLP
 
 
 @dataclass(frozen=True)
@@ -44,8 +41,9 @@ class DynamicsConfig:
     """Adam weight decay."""
     predict_dtype: str = "float32"
     """Number type of predictions (planning and the error figures): ``float32``, or ``bfloat16`` (a bfloat16 copy
-    of the network, products accumulated in float32 by the CPU's matrix units where it has them; the state
-    update ``s + delta`` stays float32). Training is always float32."""
+    of the network; native on CPUs with AVX-512 BF16 or AMX, emulated and slower than float32 elsewhere; the state
+    update ``s + delta`` stays float32). Training is always float32. Where a path fails its probe on this CPU,
+    prediction falls back to one that passes (:mod:`distirl.planning.inference`; ``predict_path`` says which)."""
     history: int = 0
     """Past observations and actions in the model's input (0: ``(o_t, a_t)`` only)."""
 
@@ -124,50 +122,6 @@ class EnsembleMLP(nn.Module):
         return x
 
 
-@functools.cache
-def fused_linear_available() -> bool:
-    """Whether this torch has oneDNN's linear with a fused ReLU (``torch.ops.mkldnn._linear_pointwise``) and it
-    computes ``relu(x W^T + b)`` here (checked once)."""
-    try:
-        x = torch.linspace(-1.0, 1.0, 12).reshape(3, 4)         # fixed values: the global RNG is not touched
-        w, b = torch.linspace(-0.5, 0.7, 20).reshape(5, 4), torch.linspace(-0.3, 0.3, 5)
-        got = torch.ops.mkldnn._linear_pointwise(x, w, b, "relu", [None], "")
-        return bool(torch.allclose(got, torch.relu(x @ w.T + b), atol=1e-5))
-    except (AttributeError, RuntimeError):
-        return False
-
-
-class InferenceMLP:
-    """An :class:`EnsembleMLP`'s weights, copied in ``dtype``, for prediction only: ``(N, in) -> (K, N, out)``.
-
-    Batches of at least ``min_fused_rows`` run each member as a chain of oneDNN linear kernels with the bias and
-    ReLU fused into the product (where torch has them: :func:`fused_linear_available`), which saves a pass over
-    every hidden activation; smaller batches (a kernel call costs more there) and torches without it use the
-    module itself."""
-
-    min_fused_rows = 64
-
-    def __init__(self, net: EnsembleMLP, dtype: torch.dtype) -> None:
-        self.k = net.weights[0].shape[0]
-        self.module = copy.deepcopy(net).to(dtype) if dtype != torch.float32 else net
-        # per layer: weights (K, out, in) and biases (K, out), the layout of a linear kernel
-        self.layers = [(w.detach().to(dtype).transpose(1, 2).contiguous(), b.detach().to(dtype)[:, 0].contiguous())
-                       for w, b in zip(net.weights, net.biases)]
-
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        """Outputs ``(K, N, out)`` of inputs ``(N, in)`` in ``dtype`` (call under ``torch.no_grad``)."""
-        if x.shape[0] < self.min_fused_rows or not fused_linear_available():
-            return self.module(x.unsqueeze(0).expand(self.k, -1, -1))
-        last = len(self.layers) - 1
-        outs = []
-        for m in range(self.k):
-            h = x
-            for i, (w, b) in enumerate(self.layers):
-                h = torch.ops.mkldnn._linear_pointwise(h, w[m], b[m], "none" if i == last else "relu", [None], "")
-            outs.append(h)
-        return torch.stack(outs)
-
-
 class DynamicsModel:
     """``o' = o + delta``, ``delta`` from K MLPs on normalised ``(z, a)``; numpy in, numpy out (float32).
 
@@ -232,6 +186,17 @@ class DynamicsModel:
                                        ("out_mean", self.out_norm.mean), ("out_std", self.out_norm.std))}
 
     # ----- prediction ---------------------------------------------------------------------------
+    def _inference_net(self) -> InferenceMLP:
+        if self._predict_net is None:
+            self._predict_net = InferenceMLP(self.net, PREDICT_DTYPES[self.config.predict_dtype])
+        return self._predict_net
+
+    @property
+    def predict_path(self) -> str:
+        """How predictions run on this CPU: ``fused-float32``, ``module-float32``, ``fused-bf16`` or
+        ``module-bf16`` (:class:`~distirl.planning.inference.InferenceMLP`)."""
+        return self._inference_net().path
+
     @torch.no_grad()
     def step_torch(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Next model state ``(N, z_dim)`` (the mean over members) and the ensemble std of the next
@@ -239,11 +204,8 @@ class DynamicsModel:
         if self.in_norm is None:
             raise RuntimeError("the dynamics model has not been trained yet")
         st, k = self._stats, self.config.ensemble
-        dtype = PREDICT_DTYPES[self.config.predict_dtype]
-        if self._predict_net is None:
-            self._predict_net = InferenceMLP(self.net, dtype)
-        x = ((torch.cat([s, a], dim=1) - st["in_mean"]) / st["in_std"]).to(dtype)
-        d = self._predict_net(x).float() * st["out_std"] + st["out_mean"]                      # (K, N, D)
+        x = (torch.cat([s, a], dim=1) - st["in_mean"]) / st["in_std"]
+        d = self._inference_net()(x).float() * st["out_std"] + st["out_mean"]                  # (K, N, D)
         o = s[:, :self.state_dim]
         if k == 1:
             o_next, spread = o + d[0], torch.zeros_like(o)
@@ -360,6 +322,7 @@ class EnvModel:
         self.action_dim = int(env.action_space.shape[0])
         self.version = 0
         self.config = DynamicsConfig(ensemble=1)
+        self.predict_path = "simulator"
 
     def step_torch(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Next model state batch of the true dynamics and zero spread."""
