@@ -24,7 +24,7 @@ test-fast: install
 	$(PY) -m pytest -x -q -m "not slow"
 
 bench: install
-	$(PY) -m distirl.bench.throughput
+	$(PY) -m bench.throughput
 
 # Peers at equal PPO settings: SB3 beside our venv (the `bench` extra); RLlib pins gymnasium 1.2.2,
 # so it gets a venv of its own.
@@ -37,7 +37,7 @@ $(RLLIB_VENV)/.installed:
 
 bench-peers: install $(RLLIB_VENV)/.installed
 	$(PY) -m pip install -q -e '.[test,bench]'
-	$(PY) -m distirl.bench.peers
+	$(PY) -m bench.peers
 
 clean:
 	rm -rf runs .pytest_cache .hypothesis

@@ -3,7 +3,7 @@
 PPO alone vs PPO + GAIL vs PPO + VAIL (and TRPO, TRPO + GAIL), at the settings of the shipped
 configs (batch 4096, PPO 10 epochs x minibatch 128; GAIL 2 and VAIL 3 discriminator passes with
 minibatch 512; 25 expert trajectories). Interleaved repetitions, median per variant, ratio to PPO
-measured in the same run. Usage: ``python bench/imitation_cost.py [--reps 5]``; the last line printed
+measured in the same run. Usage: ``python -m bench.imitation_cost [--reps 5]``; the last line printed
 is one JSON object.
 """
 from __future__ import annotations

@@ -3,7 +3,7 @@ medians over seeds, and one learning-curve plot per group with expert and random
 
 Reads each folder's metrics.csv and config.yaml (so it also covers runs stopped before they wrote
 summary.json); expert and random returns come from the demonstration file the run used.
-Usage: ``python bench/imitation_report.py --group gail-hopper runs/gail-hopper runs/gail-hopper-s1 ...
+Usage: ``python -m bench.imitation_report --group gail-hopper runs/gail-hopper runs/gail-hopper-s1 ...
 [--group NAME DIR ...] [--out bench/figures]``; the last line printed is one JSON object.
 """
 from __future__ import annotations

@@ -2,16 +2,11 @@
 # Seed report's best MPC return: 597.5. Decisions at 25 Hz (action_repeat 10), horizon 0.8 s: the ball needs about
 # 1 s to roll to the centre against its friction: with the true physics in place of the model (and no terminal cost)
 # CEM at this budget scored 670-683 at 25 Hz x 0.8 s against 504-592 at 50 Hz x 0.4 s (3 episodes each,
-# python -m distirl.bench.mpc_reference; BENCHMARKS.md).
-# python launch.py --config configs/mpc_ballbalancer.yaml --set planner.optimizer=rs|sa|abc|cem
-# (the comparison table's equal budget of 500 sequences). The best whole runs so far (target 800; BENCHMARKS.md
-# "Larger plans" and "BallBalancer: an ensemble of three"), 799.1 median of 3 seeds: --set planner.cem.keep_mean=true
-#   --set planner.budget=8000 --set planner.population=800 --set planner.horizon=30 --set planner.cem.init_std=0.2
-#   --set model.predict_dtype=bfloat16 --set model.epochs=100 --set train.iterations=10
-# (with --set model.ensemble=3 at 4,000 sequences: 800.2 on seeds 0-2, 797.3 on 5 seeds). Above 800 on 5 seeds
-# (803.9; BENCHMARKS.md "BallBalancer: the planner, not the model, is the limit"): whole runs at 4,000 sequences,
-# population 400, with --set model.history=1, their saved models replanned at --set planner.budget=16000
-# --set planner.population=800 --set planner.safety_scale=0.9 (python -m distirl.bench.mpc_reference --model ...)
+# python -m distirl.tools.mpc_reference; docs/notes/mpc.md).
+# python launch.py --config configs/mpc_ballbalancer.yaml [--set run.seed=S]: the equal-budget setting (500
+# sequences per plan), 674.8 median of 3 seeds with CEM; --set planner.optimizer=rs|sa|abc compares optimisers.
+# The setting that reaches the target of 800 in whole runs (801.0 median of 3 seeds) is
+# configs/mpc_ballbalancer_800.yaml (BENCHMARKS.md, "Model-based control").
 job: mpc
 run:
   name: ""

@@ -3,11 +3,11 @@
 # Decisions at 25 Hz (action_repeat 20), horizon 0.8 s; planner (and random-action) voltages within +-12 V.
 # With the true physics in place of the model, CEM at this budget scored 3454-3464 at 25 Hz x 20 steps and
 # 3407-3451 at 50 Hz x 40 steps (3 episodes each). The seed's 500 hidden units and 200 epochs per fit: with 256
-# units or 40 epochs the model was too coarse near upright to hold the pole (BENCHMARKS.md).
-# python launch.py --config configs/mpc_cartpoleswing.yaml --set planner.optimizer=rs|sa|abc|cem
-# (the comparison table's equal budget of 500 sequences). Holding the pole within 0.2 rad in every episode took a
-# bigger plan (30 of 30 episodes over 3 seeds, BENCHMARKS.md):
-#   --set planner.cem.keep_mean=true --set planner.budget=2000 --set planner.population=200 --set model.predict_dtype=bfloat16
+# units or 40 epochs the model was too coarse near upright to hold the pole (docs/notes/mpc.md).
+# python launch.py --config configs/mpc_cartpoleswing.yaml [--set run.seed=S]: the equal-budget setting (500
+# sequences per plan), 3,374.2 median of 3 seeds with CEM, pole held in 13 of 30 episodes; --set
+# planner.optimizer=rs|sa|abc compares optimisers. Holding the pole within 0.2 rad in every episode (30 of 30 over
+# 3 seeds) took a bigger plan: configs/mpc_cartpoleswing_hold.yaml (BENCHMARKS.md, "Model-based control").
 job: mpc
 run:
   name: ""

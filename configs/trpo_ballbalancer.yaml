@@ -1,7 +1,7 @@
 # TRPO on the Quanser BallBalancer (max return 1000), with the EI339 report's BallBalancer settings (gamma 0.995,
 # tau/lambda 0.97, max KL 0.01, damping 0.1, L-BFGS value fit of 25 iterations, batch 15,000 steps).
 # The report's run converged after about 200 iterations (3M steps) to 703.6. A row of its MPC-versus-TRPO
-# comparison (issue 6).
+# comparison.
 job: trpo
 run:
   name: trpo-ballbalancer

@@ -1,9 +1,9 @@
 # TRPO on the Quanser CartpoleSwing, short pole, in the long (10,000-step, 20 s, max return 20,000) episodes of
 # the report's CartpoleSwingShort-v0, with its TRPO settings (gamma 0.998, tau/lambda 0.97, max KL 0.01,
 # damping 0.1, L-BFGS value fit of 25 iterations, batch 15,000 steps). The report's training return passed 9000
-# at about 100 iterations (1.5M steps) without holding the pole up. A row of its MPC-versus-TRPO comparison (issue 6).
-# With an entropy bonus (--set trpo.ent_coef=0.005 --set run.total_env_steps=4000000 --set eval.every_updates=10)
-# evaluations passed 9000 six times in a row (best 9966, training return 9094) before collapsing (BENCHMARKS.md).
+# at about 100 iterations (1.5M steps) without holding the pole up. A row of its MPC-versus-TRPO comparison.
+# Without an entropy bonus this config reached 255.0 at best (one seed, 2M steps); with an entropy bonus and 4M
+# steps, configs/trpo_cartpoleswing_entropy.yaml, one of two seeds passed 9,000 (BENCHMARKS.md, "TRPO and PPO").
 job: trpo
 run:
   name: trpo-cartpoleswing

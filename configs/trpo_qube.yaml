@@ -1,9 +1,8 @@
 # TRPO on the Quanser Qube (max return 6), with the EI339 report's best Qube settings (gamma 0.995,
 # tau/lambda 0.97, max KL 0.01, damping 0.1, L-BFGS value fit of 25 iterations, batch 18,000 steps).
 # The report's Qube converged after about 300 iterations (5.4M steps) to 5.09. A row of its MPC-versus-TRPO
-# comparison (issue 6).
-# With an entropy bonus, --set trpo.ent_coef=0.01, two seeds passed 5.0 from about 3M steps and ended at 5.43 and
-# 5.02 (best 5.51, 5.52; BENCHMARKS.md "TRPO on the Quanser robots", fourth session).
+# comparison. Without an entropy bonus this config peaked at 2.29 (one seed); the setting that passes 5.0
+# (best evaluations 5.51 and 5.52 on two seeds) is configs/trpo_qube_entropy.yaml (BENCHMARKS.md, "TRPO and PPO").
 job: trpo
 run:
   name: trpo-qube

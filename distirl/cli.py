@@ -11,10 +11,9 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from distirl.config import ConfigError, RunConfig, apply_overrides, build, load_yaml, to_dict
-
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_CONFIG = REPO_ROOT / "configs" / "default.yaml"
+from distirl.config import DEFAULT_CONFIG, REPO_ROOT, ConfigError
+from distirl.jobs import JobContext
+from distirl.jobs.training import run_training, sweep
 
 
 def positive_int(text: str) -> int:
@@ -43,51 +42,33 @@ def train_parser() -> argparse.ArgumentParser:
     return p
 
 
-def resolve_config(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Any, Any]:
-    """Load ``path`` with overrides into its job's config dataclass; return (job, config)."""
-    from distirl.jobs import get_job
+def sweep_parser() -> argparse.ArgumentParser:
+    """Arguments of ``launch.py sweep``."""
+    p = argparse.ArgumentParser(prog="launch.py sweep", description="Ray Tune sweep over a training config.")
+    p.add_argument("file", help="sweep YAML (see configs/sweeps/)")
+    p.add_argument("--address", help="join a running Ray cluster ('auto' for the local one)")
+    p.add_argument("--out", help="parent folder of the sweep folder (overrides the file's 'out')")
+    p.add_argument("--name", help="sweep folder name (overrides the file's 'name')")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a training config key in every trial (repeatable)")
+    return p
 
-    source = str(path)
-    data = apply_overrides(load_yaml(path), list(overrides))
-    name = data.get("job")
-    if not isinstance(name, str):
-        raise ConfigError(f"{source}: missing top-level key 'job' (a job name)")
-    job = get_job(name, source)
-    return job, build(job.config_cls, data, source=source)
+
+def record_parser() -> argparse.ArgumentParser:
+    """Arguments of ``launch.py record``."""
+    p = argparse.ArgumentParser(prog="launch.py record", description="Record demonstrations from a checkpoint.")
+    p.add_argument("--checkpoint", required=True, help="a run's checkpoints/last.pt (its config.yaml is read)")
+    p.add_argument("--episodes", type=positive_int, default=25)
+    p.add_argument("--out", required=True, help="output .npz")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (episode i uses seed + i)")
+    p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
+    return p
 
 
-def run_training(args: argparse.Namespace) -> Path:
-    """Resolve the config, create the run folder, run the job, write the summary."""
-    from distirl.jobs import JobContext
-    from distirl.runs import RunFolder
-
-    overrides = list(args.overrides)
-    if args.out:
-        overrides.append(f"run.out={args.out}")
-    if args.resume:
-        resume = Path(args.resume)
-        if not (resume / "config.yaml").is_file():
-            raise ConfigError(f"--resume {resume}: no config.yaml in that folder")
-        config_path: str | Path = resume / "config.yaml"
-    else:
-        config_path = args.config or DEFAULT_CONFIG
-        resume = None
-    job, cfg = resolve_config(config_path, overrides)
-    run_cfg: RunConfig = cfg.run
-    if resume is not None:
-        folder = RunFolder(resume)
-    else:
-        folder = RunFolder.create(run_cfg.out, run_cfg.name, cfg.job)
-    data = to_dict(cfg)
-    folder.write_config(data)
-    ctx = JobContext(workers=args.workers, serial=args.serial, address=args.address, resume=resume)
-    os.environ.setdefault("DISTIRL_NO_PROGRESS", "1" if args.no_progress else "0")
-    try:
-        summary = job.run(cfg, folder, ctx)
-        folder.write_summary(summary)
-    finally:
-        folder.close()
-    return folder.path
+def context_of(args: argparse.Namespace) -> JobContext:
+    """The :class:`JobContext` of parsed training arguments."""
+    return JobContext(workers=args.workers, serial=args.serial, address=args.address,
+                      resume=Path(args.resume) if args.resume else None, progress=not args.no_progress)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -96,15 +77,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     try:
         if argv and argv[0] == "sweep":
-            from distirl.actors.sweep import main as sweep_main
-
-            path = sweep_main(argv[1:])
+            a = sweep_parser().parse_args(argv[1:])
+            path = sweep(a.file, address=a.address, out=a.out, name=a.name, overrides=a.overrides)
         elif argv and argv[0] == "record":
-            from distirl.jobs.imitation import record_main
+            from distirl.jobs.imitation import record
 
-            path = record_main(argv[1:])
+            a = record_parser().parse_args(argv[1:])
+            path, message = record(a.checkpoint, episodes=a.episodes, out=a.out, seed=a.seed,
+                                   stochastic=a.stochastic)
+            print(message)
         else:
-            path = run_training(train_parser().parse_args(argv))
+            args = train_parser().parse_args(argv)
+            path = run_training(args.config, args.overrides, out=args.out, ctx=context_of(args))
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2

@@ -15,6 +15,11 @@ from typing import Any, Literal, Mapping, TypeVar, get_args, get_origin, get_typ
 
 import yaml
 
+REPO_ROOT = Path(__file__).resolve().parent.parent
+"""The checkout's root: relative config, demonstration and data paths are tried against it."""
+DEFAULT_CONFIG = REPO_ROOT / "configs" / "default.yaml"
+"""The job ``python launch.py`` runs without ``--config``."""
+
 T = TypeVar("T")
 
 

@@ -11,7 +11,7 @@ import ray  # noqa: E402
 from ray.cluster_utils import Cluster  # noqa: E402
 
 from distirl.actors.runner import make_backend  # noqa: E402
-from distirl.cli import resolve_config  # noqa: E402
+from distirl.jobs.training import resolve_config  # noqa: E402
 
 cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "node_ip_address": "127.0.0.1",
                                                        "include_dashboard": False})

@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from distirl.cli import main, resolve_config
+from distirl.cli import main
+from distirl.jobs.training import resolve_config
 from distirl.config import ConfigError, apply_overrides, parse_override
 
 CONFIGS = sorted(Path("configs").glob("*.yaml"))

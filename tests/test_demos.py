@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from distirl.cli import main, resolve_config
+from distirl.cli import main
+from distirl.jobs.training import resolve_config
 from distirl.config import ConfigError, to_dict
 from distirl.data.demos import DemoError, from_trajectories, load_demos, read_imitation, save_demos
 from distirl.envs.make import EnvConfig, spaces_of
@@ -164,10 +165,10 @@ def test_record_from_checkpoint_and_architecture_mismatch(tmp_path):
     assert "--episodes 3" in demos.meta["command"] and demos.meta["deterministic"] is True
     other = tiny_run(tmp_path, (16,))
     (run / "config.yaml").write_text((other / "config.yaml").read_text())   # config says 16 wide, weights are 8
-    with pytest.raises(ConfigError, match="another architecture"):
-        from distirl.jobs.imitation import record_main
+    from distirl.jobs.imitation import record
 
-        record_main(["--checkpoint", str(run / "checkpoints/last.pt"), "--episodes", "1", "--out", str(out)])
+    with pytest.raises(ConfigError, match="another architecture"):
+        record(run / "checkpoints/last.pt", episodes=1, out=out)
 
 
 @pytest.mark.parametrize("override,needle", [

@@ -65,18 +65,15 @@ def test_app_job_on_objectworld_reports_feature_match(tmp_path):
 
 
 def test_bad_config_values_are_config_errors(tmp_path):
-    with pytest.raises(ConfigError, match="reward_cells"):
-        from distirl.cli import resolve_config, run_training, train_parser
+    from distirl.jobs.training import run_training
 
-        args = train_parser().parse_args(["--config", str(REPO / "configs" / "irl_linear_gridworld.yaml"),
-                                          "--out", str(tmp_path), "--set", "env.size=4",
-                                          "--set", "env.reward_cells=[[9,9,1.0]]"])
-        run_training(args)
+    with pytest.raises(ConfigError, match="reward_cells"):
+        run_training(REPO / "configs" / "irl_linear_gridworld.yaml", ["env.size=4", "env.reward_cells=[[9,9,1.0]]"],
+                     out=tmp_path)
     assert launch(["--config", str(REPO / "configs" / "irl_maxent_gridworld.yaml"), "--out", str(tmp_path),
                    "--set", "maxent.iterations=0"]) == 2
     assert launch(["--config", str(REPO / "configs" / "irl_maxent_gridworld.yaml"), "--out", str(tmp_path),
                    "--set", "maxent.bogus=1"]) == 2
-    assert resolve_config  # imported for the error path above
 
 
 def test_discretise_matches_the_seed_layout_and_rejects_outside():

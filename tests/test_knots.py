@@ -59,7 +59,7 @@ def test_bad_knots_are_rejected():
 
 
 def test_reference_bench_rejects_bad_knots_by_name(capsys):
-    from distirl.bench import mpc_reference
+    from distirl.tools import mpc_reference
 
     with pytest.raises(SystemExit):
         mpc_reference.main(["--env", "distirl/BallBalancer-v0", "--horizon", "4", "--knots", "9", "--episodes", "1"])

@@ -133,7 +133,7 @@ def test_mpc_job_with_rollout_workers_matches_in_process(tmp_path, ray_session):
 
 
 def test_rollout_workers_and_planner_actors_together_are_rejected():
-    from distirl.cli import resolve_config
+    from distirl.jobs.training import resolve_config
     from distirl.config import ConfigError
 
     with pytest.raises(ConfigError, match="rollout_workers and actors.num_planners cannot both be > 0"):

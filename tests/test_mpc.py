@@ -8,9 +8,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from distirl.bench import mpc_reference
+from distirl.tools import mpc_reference
 from distirl.cli import main as cli_main
-from distirl.cli import resolve_config
+from distirl.jobs.training import resolve_config
 from distirl.config import ConfigError
 from distirl.jobs import JobContext
 from distirl.jobs.mpc import run_mpc
@@ -165,7 +165,7 @@ def test_cartpole_held_criterion_against_angles():
 
 
 def test_scoring_bench_runs_both_dtypes_against_a_float32_loop():
-    from distirl.bench import mpc as bench_mpc
+    from bench import mpc as bench_mpc
 
     res = bench_mpc.main(["--hidden", "16", "--dtype", "float32,bfloat16", "--population", "20", "--horizon", "3",
                           "--repeats", "1", "--loop-candidates", "2", "--actors", ""])
@@ -200,7 +200,7 @@ def test_exact_state_env_model_follows_the_environment(env_id):
 
 
 def test_open_loop_search_beats_doing_nothing_and_plays_its_plan():
-    from distirl.bench import open_loop
+    from bench import open_loop
     from distirl.planning.dynamics import EnvModel
 
     env = mpc_reference.FullStateObservation(gym.make("distirl/BallBalancer-v0", max_episode_steps=200))

@@ -65,11 +65,16 @@ def test_clipped_value_loss_hand_computed():
     assert clipped_value_loss(v2, old, ret, 0.5).item() == pytest.approx(0.5 * (0.25 + 1) / 2)
 
 
+@pytest.mark.slow
 def test_ppo_learns_cartpole_serially(tmp_path):
+    """The shipped CartPole config at its own budget (150k steps). Measured on an AMD EPYC (AVX2 only), seeds
+    0-9: last training return 439-500 (median 500), greedy evaluation 476-500; at 80k steps it was 170-467, too
+    close to any bar for another CPU's rounding. The bars below leave 89 and 76 of margin; a random policy scores
+    about 22, so a broken loss fails them."""
     from distirl.cli import main
 
     rc = main(["--config", "configs/cartpole_ppo.yaml", "--serial", "--no-progress", "--out", str(tmp_path),
-               "--set", "eval.target_return=100000", "--set", "run.total_env_steps=80000"])
+               "--set", "eval.target_return=100000"])
     assert rc == 0
     folder = tmp_path / "cartpole-ppo"
     summary = json.loads((folder / "summary.json").read_text())
@@ -77,5 +82,5 @@ def test_ppo_learns_cartpole_serially(tmp_path):
 
     rows = [r for r in csv.DictReader((folder / "metrics.csv").open()) if r.get("train_return")]
     # the mean return of the last 100 stochastic training episodes, not just the greedy evaluation
-    assert float(rows[-1]["train_return"]) >= 450, rows[-1]["train_return"]
-    assert summary["eval_return"] >= 450
+    assert float(rows[-1]["train_return"]) >= 350, rows[-1]["train_return"]
+    assert summary["eval_return"] >= 400

@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from distirl.actors.runner import make_backend
-from distirl.cli import main, resolve_config
+from distirl.cli import main
+from distirl.jobs.training import resolve_config
 from distirl.runs import RunFolder
 from distirl.transport.channel import TrajectorySender
 from distirl.transport.wire import Message, encode

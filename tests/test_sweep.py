@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from distirl.actors.sweep import main, override_text
-from distirl.cli import REPO_ROOT
+from distirl.actors.sweep import override_text
+from distirl.jobs.training import resolve_config, sweep
+from distirl.config import REPO_ROOT
 from distirl.config import ConfigError, parse_override
 
 BASE = str(REPO_ROOT / "configs" / "easy21_qlearning.yaml")
@@ -31,8 +32,8 @@ def _rows(root: Path) -> list[dict]:
 
 @pytest.mark.ray
 def test_grid_sweep_writes_trials_heatmap_best(tmp_path, ray_session):
-    sweep = _write(tmp_path, params={"agent.gamma": [0.5, 1.0], "agent.epsilon": {"grid": [0.1, 0.6]}})
-    root = main([str(sweep), "--out", str(tmp_path / "runs")])
+    sweep_file = _write(tmp_path, params={"agent.gamma": [0.5, 1.0], "agent.epsilon": {"grid": [0.1, 0.6]}})
+    root = sweep(sweep_file, out=str(tmp_path / "runs"))
     assert ray_session.is_initialized()  # the shared Ray was reused, not shut down
     rows = _rows(root)
     assert sorted((float(r["agent.gamma"]), float(r["agent.epsilon"])) for r in rows) == [
@@ -52,10 +53,10 @@ def test_grid_sweep_writes_trials_heatmap_best(tmp_path, ray_session):
 
 @pytest.mark.ray
 def test_random_search_over_other_keys(tmp_path, ray_session):
-    sweep = _write(tmp_path, name="rand", num_samples=2, metric="expected_return",
-                   params={"agent.alpha": {"loguniform": [0.01, 0.3]}, "env.dealer_stick": {"choice": [16, 17]}},
-                   fixed={"train.episodes": 2000, "train.eval_every": 2000, "agent.alpha_schedule": "constant"})
-    root = main([str(sweep), "--out", str(tmp_path / "runs")])
+    sweep_file = _write(tmp_path, name="rand", num_samples=2, metric="expected_return",
+                        params={"agent.alpha": {"loguniform": [0.01, 0.3]}, "env.dealer_stick": {"choice": [16, 17]}},
+                        fixed={"train.episodes": 2000, "train.eval_every": 2000, "agent.alpha_schedule": "constant"})
+    root = sweep(sweep_file, out=str(tmp_path / "runs"))
     rows = _rows(root)
     assert len(rows) == 2
     for r in rows:
@@ -77,7 +78,7 @@ def test_random_search_over_other_keys(tmp_path, ray_session):
 ])
 def test_bad_sweep_input_fails_before_ray(tmp_path, data, needle):
     with pytest.raises(ConfigError, match=needle):
-        main([str(_write(tmp_path, **data)), "--out", str(tmp_path / "runs")])
+        sweep(_write(tmp_path, **data), out=str(tmp_path / "runs"))
     assert not (tmp_path / "runs").exists()
 
 
@@ -95,4 +96,4 @@ def test_shipped_sweeps_are_valid_10x10_grids(name):
     path = REPO_ROOT / "configs" / "sweeps" / name
     cfg = build(SweepConfig, load_yaml(path), source=str(path))
     assert [len(v) for v in cfg.params.values()] == [10, 10]
-    check_trials(cfg, find_base(cfg.base, path), [override_text(k, v) for k, v in cfg.fixed.items()])
+    check_trials(cfg, find_base(cfg.base, path), [override_text(k, v) for k, v in cfg.fixed.items()], resolve_config)

@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from distirl.cli import REPO_ROOT, main, resolve_config
+from distirl.cli import main
+from distirl.config import REPO_ROOT
+from distirl.jobs.training import resolve_config
 from distirl.config import ConfigError
 from distirl.envs.easy21 import dealer_final_distribution, easy21_model
 from distirl.tabular.dp import DPConfig, policy_iteration, value_iteration

@@ -222,9 +222,8 @@ def run_rl_job(cfg: RLJobConfig, folder: Any, ctx: Any, learner_extra: dict[str,
     num_workers = ctx.num_workers(cfg.workers.num_workers)
     backend = make_backend(cfg, num_workers=num_workers, serial=ctx.serial, address=ctx.address,
                            learner_extra=learner_extra)
-    progress = os.environ.get("DISTIRL_NO_PROGRESS", "0") != "1"
     try:
-        summary = train(backend, cfg, folder, resume=ctx.resume, progress=progress)
+        summary = train(backend, cfg, folder, resume=ctx.resume, progress=ctx.progress)
     finally:
         backend.close()
     summary.update(num_workers=num_workers, serial=bool(ctx.serial))

@@ -3,13 +3,12 @@
 A sweep YAML names a base training config, the dotted keys to sweep (a list or ``{grid: [...]}``
 is a grid; ``{uniform|loguniform|quniform|randint|randn|choice: [...]}`` a distribution), the
 metric and mode, ``num_samples`` and optionally a Tune search algorithm by name. Each trial runs
-the job through the same code path as ``launch.py`` (``distirl.cli.run_training``) into
+the job through the same code path as ``launch.py`` (``distirl.jobs.training.run_training``) into
 ``<out>/<name>/trials/<trial id>/``; the sweep writes ``trials.csv``, ``heatmap.png`` and
 ``best.json`` beside them.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -17,11 +16,16 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Sequence
+from typing import Any, Callable, Literal, Sequence
 
 import yaml
 
-from distirl.config import ConfigError, build, load_yaml, to_dict
+from distirl.config import REPO_ROOT, ConfigError, build, load_yaml, to_dict
+
+TrainFn = Callable[..., Path]
+"""``train(config, overrides, out=folder) -> run folder`` (the jobs layer's ``run_training``)."""
+ResolveFn = Callable[[Path, list[str]], Any]
+"""``resolve(config, overrides)``: raises ConfigError on a bad trial config."""
 
 DISTRIBUTIONS = {"uniform": 2, "loguniform": 2, "quniform": 3, "randint": 2, "randn": 2, "choice": None}
 BASIC_SEARCHERS = ("variant_generator", "random")
@@ -137,56 +141,36 @@ def override_text(key: str, value: Any) -> str:
 
 def find_base(base: str, sweep_file: Path) -> Path:
     """The base config: as given, else relative to the sweep file, else to the repo root."""
-    from distirl.cli import REPO_ROOT
-
     for cand in (Path(base), sweep_file.parent / base, REPO_ROOT / base):
         if cand.is_file():
             return cand.resolve()
     raise ConfigError(f"base: training config {base!r} not found (key 'base' in {sweep_file})")
 
 
-def check_trials(cfg: SweepConfig, base: Path, fixed: list[str]) -> None:
+def check_trials(cfg: SweepConfig, base: Path, fixed: list[str], resolve: ResolveFn) -> None:
     """Resolve the base config with every grid value (and distribution bounds): errors before Ray starts."""
-    from distirl.cli import resolve_config
-
     for key, spec in cfg.params.items():
         for value in samples_of(spec):
             try:
-                resolve_config(base, fixed + [override_text(key, value)])
+                resolve(base, fixed + [override_text(key, value)])
             except ConfigError as exc:
                 raise ConfigError(f"sweep key params.{key} = {value!r}: {exc}") from None
 
 
-def run_trial(config: dict[str, Any], *, base: str, fixed: list[str], trials_dir: str, metric: str) -> None:
-    """One Tune trial: ``launch.py --config base --set ...`` into its own run folder; report the summary."""
+def run_trial(config: dict[str, Any], *, train: TrainFn, base: str, fixed: list[str], trials_dir: str,
+              metric: str) -> None:
+    """One Tune trial: ``train(base, overrides)`` into its own run folder; report the summary."""
     from ray import tune
-
-    from distirl.cli import run_training, train_parser
 
     trial_id = tune.get_context().get_trial_id()
     sets = fixed + [override_text(k, v) for k, v in config.items()] + [override_text("run.name", str(trial_id))]
-    argv = ["--config", base, "--out", trials_dir, "--no-progress"]
-    for text in sets:
-        argv += ["--set", text]
-    path = run_training(train_parser().parse_args(argv))
+    path = train(base, sets, out=trials_dir)
     summary = json.loads((path / "summary.json").read_text())
     if metric not in summary:
         raise KeyError(f"metric {metric!r} is not a summary key of {base}; keys: {sorted(summary)}")
     metrics = {k: v for k, v in summary.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
     metrics["run_dir"] = str(path)
     tune.report(metrics)
-
-
-def sweep_parser() -> argparse.ArgumentParser:
-    """Arguments of ``launch.py sweep``."""
-    p = argparse.ArgumentParser(prog="launch.py sweep", description="Ray Tune sweep over a training config.")
-    p.add_argument("file", help="sweep YAML (see configs/sweeps/)")
-    p.add_argument("--address", help="join a running Ray cluster ('auto' for the local one)")
-    p.add_argument("--out", help="parent folder of the sweep folder (overrides the file's 'out')")
-    p.add_argument("--name", help="sweep folder name (overrides the file's 'name')")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="set a training config key in every trial (repeatable)")
-    return p
 
 
 def _progress_callback(metric: str) -> Any:
@@ -223,31 +207,33 @@ def _ensure_ray(address: str | None) -> bool:
     return True
 
 
-def main(argv: Sequence[str]) -> Path:
-    """Run the sweep described by ``argv``; return its folder."""
-    args = sweep_parser().parse_args(list(argv))
-    sweep_file = Path(args.file)
+def run_sweep(file: str | Path, *, train: TrainFn, resolve: ResolveFn, address: str | None = None,
+              out: str | None = None, name: str | None = None, overrides: Sequence[str] = ()) -> Path:
+    """Run the sweep described by the sweep YAML ``file`` (``out`` and ``name`` override the file's; ``overrides``
+    set training keys in every trial); return its folder. Each trial calls ``train(base, overrides, out=trials)``;
+    ``resolve(base, overrides)`` checks every trial's config before Ray starts (both from the jobs layer)."""
+    sweep_file = Path(file)
     cfg = build(SweepConfig, load_yaml(sweep_file), source=str(sweep_file))
     base = find_base(cfg.base, sweep_file)
-    fixed = [override_text(k, v) for k, v in cfg.fixed.items()] + list(args.overrides)
-    check_trials(cfg, base, fixed)
+    fixed = [override_text(k, v) for k, v in cfg.fixed.items()] + list(overrides)
+    check_trials(cfg, base, fixed, resolve)
     from ray import tune
 
     try:
         searcher = tune.create_searcher(cfg.search, metric=cfg.metric, mode=cfg.mode)
     except Exception as exc:  # an unknown name or a searcher whose package is absent
         raise ConfigError(f"search: cannot create Tune search algorithm {cfg.search!r}: {exc}") from None
-    name = args.name or cfg.name or sweep_file.stem
-    root = Path(args.out or cfg.out).resolve() / name
+    name = name or cfg.name or sweep_file.stem
+    root = Path(out or cfg.out).resolve() / name
     if (root / "trials.csv").exists():
         root = root.parent / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
     root.mkdir(parents=True, exist_ok=True)
     (root / "sweep.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
-    started = _ensure_ray(args.address)
+    started = _ensure_ray(address)
     try:
         trainable = tune.with_resources(
-            tune.with_parameters(run_trial, base=str(base), fixed=fixed, trials_dir=str(root / "trials"),
-                                 metric=cfg.metric),
+            tune.with_parameters(run_trial, train=train, base=str(base), fixed=fixed,
+                                 trials_dir=str(root / "trials"), metric=cfg.metric),
             {"cpu": cfg.cpus_per_trial},
         )
         tuner = tune.Tuner(

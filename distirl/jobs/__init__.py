@@ -47,6 +47,8 @@ class JobContext:
     """``--address``: join this Ray cluster (``auto`` for a running local one)."""
     resume: Path | None = None
     """``--resume``: run folder to continue from its last checkpoint."""
+    progress: bool = True
+    """A live progress bar (``--no-progress`` turns it off)."""
 
     def __post_init__(self) -> None:
         if self.workers is not None and self.workers < 1:

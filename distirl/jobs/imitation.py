@@ -6,21 +6,20 @@ spaces against the config's env) and an optional warm-start checkpoint (its arch
 """
 from __future__ import annotations
 
-import argparse
 import functools
 import io
 import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from distirl.actors.runner import RLJobConfig, run_rl_job
-from distirl.config import ConfigError, RunConfig
+from distirl.config import REPO_ROOT, ConfigError, RunConfig
 from distirl.data.demos import DemoError, DemoSet, Transitions, load_demos, normalized_score, random_return
 from distirl.data.demos import record_demos, save_demos
 from distirl.envs.make import EnvConfig, make_env, spaces_of
@@ -31,8 +30,6 @@ from distirl.irl.vail import VAIL, VAILConfig
 from distirl.jobs import Job
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.learner import EvalConfig
-
-REPO_ROOT = Path(__file__).resolve().parent.parent.parent
 
 
 @dataclass(frozen=True)
@@ -206,41 +203,35 @@ def run_bc_job(cfg: BCJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
                       "demo_trajectories": demos.num_trajectories, "env_id": cfg.env.id}
 
 
-def record_main(argv: Sequence[str]) -> Path:
-    """``launch.py record --checkpoint PATH --episodes N --out FILE``: record a checkpoint's deterministic policy."""
-    from distirl.cli import resolve_config
+def record(checkpoint: str | Path, *, episodes: int, out: str | Path, seed: int = 0, stochastic: bool = False
+           ) -> tuple[Path, str]:
+    """``launch.py record``: ``episodes`` episodes of a checkpoint's policy (its mean action unless ``stochastic``)
+    saved to ``out``; returns the file and a one-line description."""
+    from distirl.jobs.training import resolve_config
 
-    p = argparse.ArgumentParser(prog="launch.py record", description="Record demonstrations from a checkpoint.")
-    p.add_argument("--checkpoint", required=True, help="a run's checkpoints/last.pt (its config.yaml is read)")
-    p.add_argument("--episodes", type=int, default=25)
-    p.add_argument("--out", required=True, help="output .npz")
-    p.add_argument("--seed", type=int, default=0, help="first episode seed (episode i uses seed + i)")
-    p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
-    args = p.parse_args(list(argv))
-    ckpt = Path(args.checkpoint)
+    ckpt = Path(checkpoint)
     config_path = ckpt.parent.parent / "config.yaml"
     if not config_path.is_file():
         raise ConfigError(f"--checkpoint {ckpt}: no config.yaml at {config_path} (expected runs/<name>/checkpoints/)")
-    if args.episodes < 1:
-        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
+    if episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {episodes}")
     _, cfg = resolve_config(config_path)
     weights = load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy)
     policy = ActorCritic(*spaces_of(cfg.env), cfg.policy)
     policy.set_weights(weights)
     env = make_env(cfg.env)
-    command = (f"python launch.py record --checkpoint {args.checkpoint} --episodes {args.episodes} "
-               f"--out {args.out} --seed {args.seed}" + (" --stochastic" if args.stochastic else ""))
+    command = (f"python launch.py record --checkpoint {checkpoint} --episodes {episodes} "
+               f"--out {out} --seed {seed}" + (" --stochastic" if stochastic else ""))
     try:
-        demos = record_demos(policy, env, env_id=cfg.env.id, episodes=args.episodes, seed=args.seed,
-                             command=command, deterministic=not args.stochastic)
+        demos = record_demos(policy, env, env_id=cfg.env.id, episodes=episodes, seed=seed,
+                             command=command, deterministic=not stochastic)
     finally:
         env.close()
-    out = save_demos(demos, args.out)
+    path = save_demos(demos, out)
     r = demos.returns()
-    print(f"recorded {demos.num_trajectories} episodes, {demos.num_transitions} steps, return "
-          f"{r.mean():.1f} +- {r.std():.1f} (random {demos.meta['random_return']:.1f}) -> {out} "
-          f"({out.stat().st_size / 1e6:.2f} MB)")
-    return out
+    return path, (f"recorded {demos.num_trajectories} episodes, {demos.num_transitions} steps, return "
+                  f"{r.mean():.1f} +- {r.std():.1f} (random {demos.meta['random_return']:.1f}) -> {path} "
+                  f"({path.stat().st_size / 1e6:.2f} MB)")
 
 
 JOBS = {name: Job(config_cls=ImitationJobConfig, run=run_imitation_job) for name in ("gail", "vail", "airl")}

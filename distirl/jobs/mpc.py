@@ -2,7 +2,7 @@
 
 Summary keys: ``optimizer``, ``eval_return_mean`` / ``_std`` (10 episodes), ``planning_ms_per_step``,
 ``candidates_per_s``, ``predict_path`` (how the model predicts on this CPU), ``model_one_step_mse`` and the H-step error on held-out episodes, ``env_steps``.
-The final model is written to ``checkpoints/dynamics.npz`` (``DynamicsModel.load``; ``python -m distirl.bench.mpc_reference
+The final model is written to ``checkpoints/dynamics.npz`` (``DynamicsModel.load``; ``python -m distirl.tools.mpc_reference
 --model RUN`` plans on it).
 """
 from __future__ import annotations
@@ -60,7 +60,7 @@ class PlannerActorsConfig:
     collector_cpus: float = 1.0
     """CPUs reserved per rollout worker."""
     num_planners: int = 0
-    """PlannerWorker actors K; 0 scores in this process (the measured default, see BENCHMARKS.md)."""
+    """PlannerWorker actors K; 0 scores in this process (the measured default, see docs/notes/mpc.md)."""
     mode: Literal["shard", "restarts"] = "shard"
     """``shard``: each actor scores a slice of every population; ``restarts``: each runs the optimiser
     on budget / K with its own seed and the best result wins."""

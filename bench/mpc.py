@@ -1,6 +1,6 @@
 """MPC candidate scoring: one process batched vs the seed's one-candidate-at-a-time loop vs K planner actors.
 
-``python -m distirl.bench.mpc [--env distirl/Qube-v0] [--hidden 64,128,256] [--population 500,2000]
+``python -m bench.mpc [--env distirl/Qube-v0] [--hidden 64,128,256] [--population 500,2000]
 [--dtype float32,bfloat16] [--threads 1] [--repeats 5] [--actors 1,2]``
 
 Measures candidate evaluations per second of a (P, H, A) population on a dynamics MLP, batched vs the seed's

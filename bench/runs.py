@@ -1,4 +1,4 @@
-"""Repeat a training command and report medians: ``python -m distirl.bench.runs --config X --repeats 3``.
+"""Repeat a training command and report medians: ``python -m bench.runs --config X --repeats 3``.
 
 Each repeat is a fresh ``launch.py`` process with ``run.seed`` set to the repeat index (unless
 ``--same-seed``); the figures are read from each run's summary.json. Last line: one JSON object.
@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from distirl.cli import REPO_ROOT
+from distirl.config import REPO_ROOT
 
 KEYS = ("eval_return", "env_steps", "train_wall_s", "wall_s", "env_steps_per_s", "restarts", "dropped_messages")
 

@@ -6,7 +6,7 @@ the state tuple, updated ``Q[s][a] = (1 - alpha) Q[s][a] + alpha (r + gamma max 
 Both run single process, same hyper-parameters, interleaved in one process; the median of
 ``--runs`` runs of each is reported with the ratio. The last printed line is one JSON object.
 
-    python -m distirl.bench.easy21 [--runs 5] [--episodes 500000] [--baseline-episodes 20000]
+    python -m bench.easy21 [--runs 5] [--episodes 500000] [--baseline-episodes 20000]
 """
 from __future__ import annotations
 

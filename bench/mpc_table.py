@@ -1,7 +1,7 @@
 """The MPC comparison table of BENCHMARKS.md from mpc run folders: per env and optimiser, the median over seeds of
 the 10-episode mean return (and each seed's), planning ms per decision, candidates per second, training env steps.
 
-``python -m distirl.bench.mpc_table runs/t6_*``  (folders whose summary.json comes from ``job: mpc``)
+``python -m bench.mpc_table runs/t6_*``  (folders whose summary.json comes from ``job: mpc``)
 """
 from __future__ import annotations
 

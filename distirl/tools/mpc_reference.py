@@ -1,13 +1,13 @@
 """MPC with a fixed model: the environment's own physics (``EnvModel``), or a learned model saved by an mpc run.
 
-``python -m distirl.bench.mpc_reference --env distirl/BallBalancer-v0 --action-repeat 10 --horizon 20
+``python -m distirl.tools.mpc_reference --env distirl/BallBalancer-v0 --action-repeat 10 --horizon 20
 --optimizer cem --budget 500 --population 100 [--episodes 3] [--exact-state] [--set terminal_penalty=50 ...]``: the
 true physics in place of a model, the ceiling of an optimiser and planning setting (separates optimiser error from
 model error). Without ``--exact-state`` the physics starts from a state guessed from the observation (the env's
 ``obs_to_state``: filtered velocities taken for true ones); with it, from the simulator's exact state (a perfect
 model). Episodes use the mpc job's evaluation seeds of seed 0 (10,000,000 + i).
 
-``python -m distirl.bench.mpc_reference --model runs/NAME [--episodes 10] [--set planner.budget=2000 ...]``: the
+``python -m distirl.tools.mpc_reference --model runs/NAME [--episodes 10] [--set planner.budget=2000 ...]``: the
 run's final model (``checkpoints/dynamics.npz``) under its ``config.yaml`` with mpc-job overrides, on the run's
 evaluation seeds: planner settings compared on one fixed learned model, without relearning it.
 
@@ -84,7 +84,7 @@ def physics_setup(args: argparse.Namespace, p: argparse.ArgumentParser) -> tuple
 
 def saved_model_setup(args: argparse.Namespace) -> tuple[LocalCollector, list[int], dict]:
     """Collector planning on a run's saved model under its config (with ``--set`` overrides)."""
-    from distirl.cli import resolve_config
+    from distirl.jobs.training import resolve_config
 
     run = Path(args.model)
     config_path, weights = run / "config.yaml", run / "checkpoints" / "dynamics.npz"

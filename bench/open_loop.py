@@ -1,7 +1,7 @@
 """The best whole-episode plan found on the simulator's exact state: an estimate (a lower bound) of the best return
 reachable from each evaluation episode's start, to set beside what a receding-horizon controller gets there.
 
-``python -m distirl.bench.open_loop --env distirl/BallBalancer-v0 --action-repeat 10 --knots 50 --iterations 80
+``python -m bench.open_loop --env distirl/BallBalancer-v0 --action-repeat 10 --knots 50 --iterations 80
 --population 1000 --episodes 2``: for each of the mpc job's evaluation seeds (run seed 0: 10,000,000 + i) one
 action sequence covering the whole episode (at the decision rate, K knots linearly interpolated) is optimised by
 CEM in three stages of narrowing search (initial std 0.3, 0.1, 0.03 of the range, each warm-started from the best
@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 import distirl.envs  # noqa: F401
-from distirl.bench.mpc_reference import FullStateObservation
+from distirl.tools.mpc_reference import FullStateObservation
 from distirl.jobs.mpc import eval_seed_base
 from distirl.planning.dynamics import EnvModel
 from distirl.planning.mpc import PlannerConfig, SequenceSpace, sequence_cost

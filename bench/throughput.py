@@ -1,4 +1,4 @@
-"""Sampling and training throughput on Hopper-v5: ``python -m distirl.bench.throughput``.
+"""Sampling and training throughput on Hopper-v5: ``python -m bench.throughput``.
 
 Figures, each the median of ``--repeats`` runs, measured in one process so ratios are fair:
 (a) single-process loops with the PPO policy's inference (a plain one-env gymnasium loop, and our
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from distirl.actors.sampling_probe import system_sampling
-from distirl.cli import resolve_config
+from distirl.jobs.training import resolve_config
 from distirl.envs.make import EnvConfig, make_env
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.rollout import RolloutConfig, Sampler

@@ -1,6 +1,6 @@
 """PPO end to end against the libraries a user would pick instead, at equal settings, in one run.
 
-``python -m distirl.bench.peers``: ours (2 Ray rollout workers), Stable-Baselines3 PPO (2 envs,
+``python -m bench.peers``: ours (2 Ray rollout workers), Stable-Baselines3 PPO (2 envs,
 DummyVecEnv; the optional ``bench`` extra) and RLlib PPO (new API stack, 2 env runners; run from
 ``.venv-rllib``, see ``make bench-peers``). Settings for all: train batch 4096, minibatch 256,
 10 epochs, 64x64 tanh actor and critic, lr 3e-4, gamma 0.99, lambda 0.95, Hopper-v5. Each repeat
@@ -16,8 +16,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from distirl.bench.throughput import CONFIG, ppo_end_to_end
-from distirl.cli import REPO_ROOT, resolve_config
+from bench.throughput import CONFIG, ppo_end_to_end
+from distirl.config import REPO_ROOT
+from distirl.jobs.training import resolve_config
 
 RLLIB_PYTHON = REPO_ROOT / ".venv-rllib" / "bin" / "python"
 
@@ -43,7 +44,7 @@ def rllib_ppo(iterations: int, python: Path = RLLIB_PYTHON) -> float | None:
     """Env steps/s of RLlib PPO from its own venv; None when that venv is missing."""
     if not python.exists():
         return None
-    out = subprocess.run([str(python), str(REPO_ROOT / "bench" / "rllib_ppo.py"), "--iterations", str(iterations)],
+    out = subprocess.run([str(python), str(Path(__file__).with_name("rllib_ppo.py")), "--iterations", str(iterations)],
                          capture_output=True, text=True, timeout=1800, cwd=REPO_ROOT)
     if out.returncode != 0:
         raise RuntimeError(f"RLlib benchmark failed:\n{out.stderr[-3000:]}")

@@ -1,10 +1,10 @@
 """IRL benchmarks.
 
-``python -m distirl.bench.irl speed``: one finite-horizon MaxEnt iteration (backward + forward pass)
+``python -m bench.irl speed``: one finite-horizon MaxEnt iteration (backward + forward pass)
 on a 32x32 gridworld, 4 actions, horizon 100, vectorised (sparse numpy) against the plain-loop
 reference of the same pass; median of several runs and the ratio, as JSON on the last line.
 
-``python -m distirl.bench.irl evd [--out runs] [--seeds 3]``: EVD and reward correlation against
+``python -m bench.irl evd [--out runs] [--seeds 3]``: EVD and reward correlation against
 the number of demonstrations (1, 4, 16, 64, 256) for MaxEnt, deep MaxEnt and MMP on gridworlds and
 objectworlds of 8x8 to 32x32, through the ordinary ``launch.py`` job path; each run folder gets
 ``evd.png`` and ``evd_table.csv``; a markdown table and a JSON line are printed.
@@ -68,21 +68,17 @@ def speed(size: int = 32, horizon: int = 100, repeats_fast: int = 15, repeats_lo
 
 def evd(out: str, seeds: int, names: Sequence[str] = ()) -> dict:
     """Run the EVD curve of every entry of ``EVD_RUNS`` (or those named) and collect the tables."""
-    from distirl.cli import main as launch
+    from distirl.jobs import JobContext
+    from distirl.jobs.training import run_training
 
     counts = "[" + ",".join(str(c) for c in DEMO_COUNTS) + "]"
     results = {}
     for name, config, overrides in EVD_RUNS:
         if names and name not in names:
             continue
-        argv = ["--config", config, "--out", out, "--no-progress", "--set", f"run.name={name}",
-                "--set", f"curve.demo_counts={counts}", "--set", f"curve.seeds={seeds}"]
-        for o in overrides:
-            argv += ["--set", o]
+        sets = [f"run.name={name}", f"curve.demo_counts={counts}", f"curve.seeds={seeds}", *overrides]
         t = time.perf_counter()
-        if launch(argv) != 0:
-            raise SystemExit(f"run {name} failed")
-        folder = sorted(Path(out).glob(f"{name}*"), key=lambda p: p.stat().st_mtime)[-1]
+        folder = run_training(config, sets, out=out, ctx=JobContext(progress=False))
         summary = json.loads((folder / "summary.json").read_text())
         results[name] = {"folder": str(folder), "wall_s": time.perf_counter() - t, "curve": summary["curve"]}
     return results
@@ -102,7 +98,7 @@ def markdown_table(results: dict) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line of the IRL benchmarks."""
-    p = argparse.ArgumentParser(prog="python -m distirl.bench.irl")
+    p = argparse.ArgumentParser(prog="python -m bench.irl")
     sub = p.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("speed")
     s.add_argument("--size", type=int, default=32)

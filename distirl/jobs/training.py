@@ -1,0 +1,62 @@
+"""Training entry below the command line: resolve a config with overrides, make the run folder, run the job and
+write its summary. The command line, sweeps and benchmark scripts call these with plain values."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+from distirl.config import DEFAULT_CONFIG, ConfigError, RunConfig, apply_overrides, build, load_yaml, to_dict
+from distirl.jobs import JobContext, get_job
+
+
+def resolve_config(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Any, Any]:
+    """Load ``path`` with overrides into its job's config dataclass; return (job, config)."""
+    source = str(path)
+    data = apply_overrides(load_yaml(path), list(overrides))
+    name = data.get("job")
+    if not isinstance(name, str):
+        raise ConfigError(f"{source}: missing top-level key 'job' (a job name)")
+    job = get_job(name, source)
+    return job, build(job.config_cls, data, source=source)
+
+
+def run_training(config: str | Path | None = None, overrides: Sequence[str] = (), *, out: str | Path | None = None,
+                 ctx: JobContext = JobContext()) -> Path:
+    """Train one job: ``config`` (default: :data:`~distirl.config.DEFAULT_CONFIG`) with ``overrides``, into a new
+    run folder under ``out`` (default: the config's ``run.out``), or continue ``ctx.resume``'s folder from its
+    config. Returns the run folder."""
+    from distirl.runs import RunFolder
+
+    overrides = list(overrides)
+    if out is not None:
+        overrides.append(f"run.out={out}")
+    if ctx.resume is not None:
+        if config is not None:
+            raise ConfigError("--resume continues a run from its own config.yaml: give no --config with it")
+        if not (ctx.resume / "config.yaml").is_file():
+            raise ConfigError(f"--resume {ctx.resume}: no config.yaml in that folder")
+        config = ctx.resume / "config.yaml"
+    job, cfg = resolve_config(config or DEFAULT_CONFIG, overrides)
+    run_cfg: RunConfig = cfg.run
+    folder = RunFolder(ctx.resume) if ctx.resume is not None else RunFolder.create(run_cfg.out, run_cfg.name, cfg.job)
+    folder.write_config(to_dict(cfg))
+    try:
+        summary = job.run(cfg, folder, ctx)
+        folder.write_summary(summary)
+    finally:
+        folder.close()
+    return folder.path
+
+
+def sweep(file: str | Path, *, address: str | None = None, out: str | None = None, name: str | None = None,
+          overrides: Sequence[str] = ()) -> Path:
+    """Run the Ray Tune sweep of the sweep YAML ``file`` (:func:`distirl.actors.sweep.run_sweep`); each trial
+    trains through :func:`run_training`. Returns the sweep folder."""
+    from distirl.actors.sweep import run_sweep
+
+    return run_sweep(file, train=_train_trial, resolve=resolve_config, address=address, out=out, name=name,
+                     overrides=overrides)
+
+
+def _train_trial(config: str | Path, overrides: Sequence[str], *, out: str | Path) -> Path:
+    return run_training(config, overrides, out=out, ctx=JobContext(progress=False))
