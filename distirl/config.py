@@ -139,11 +139,36 @@ def build(cls: type[T], data: Mapping[str, Any], *, source: str = "<dict>", pref
             key = f"{prefix}.{name}" if prefix else name
             kwargs[name] = _convert(data[name], hints[name], key, source)
     try:
-        return cls(**kwargs)
+        obj = cls(**kwargs)
     except ConfigError as exc:
         raise ConfigError(f"{exc} (in {source})") from None
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"invalid '{prefix or cls.__name__}' in {source}: {exc}") from None
+    check_unused_sections(obj, source=source, prefix=prefix)
+    return obj
+
+
+def check_unused_sections(obj: Any, *, source: str = "<dict>", prefix: str = "") -> None:
+    """Refuse settings in sections the config will not use: a config dataclass may define
+    ``unused_sections() -> {field: the setting that would use it}``; such a field must keep its defaults."""
+    unused = getattr(obj, "unused_sections", None)
+    if unused is None:
+        return
+    defaults = {f.name: f for f in dataclasses.fields(obj)}
+    for name, needs in unused().items():
+        f = defaults[name]
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        changed = _changed_keys(to_dict(getattr(obj, name)), to_dict(default))
+        if changed:
+            key = f"{prefix}.{name}" if prefix else name
+            raise ConfigError(f"section '{key}' in {source} is not used by this config (it is used with {needs}); "
+                              f"it sets {', '.join(f'{key}.{k}' for k in changed)}: remove it or set {needs}")
+
+
+def _changed_keys(value: Any, default: Any, path: str = "") -> list[str]:
+    if isinstance(value, dict) and isinstance(default, dict):
+        return [k for name in value for k in _changed_keys(value[name], default.get(name), f"{path}{name}.")]
+    return [] if value == default else [path.rstrip(".")]
 
 
 def to_dict(obj: Any) -> Any:
@@ -209,6 +234,7 @@ __all__ = [
     "RunConfig",
     "apply_overrides",
     "build",
+    "check_unused_sections",
     "load_yaml",
     "parse_override",
     "to_dict",

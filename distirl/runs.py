@@ -3,15 +3,22 @@ checkpoints/ and plots."""
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
+import subprocess
 import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import yaml
 
+from distirl.config import REPO_ROOT
 from distirl.hardware import cpu_info
+
+CONTRACT_KEYS = ("status", "eval_return", "env_steps", "wall_s", "env_steps_per_s", "restarts", "dropped_messages",
+                 "versions", "cpu", "git")
+"""Keys every ``summary.json`` carries, whatever the job (``None`` where a job has no such figure)."""
 
 
 def library_versions() -> dict[str, str]:
@@ -25,6 +32,21 @@ def library_versions() -> dict[str, str]:
         except md.PackageNotFoundError:
             out[name] = "absent"
     return out
+
+
+@functools.cache
+def git_state(root: Path = REPO_ROOT) -> dict[str, Any]:
+    """``{"commit": sha, "dirty": bool}`` of the checkout the code runs from (``None`` values outside one)."""
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"commit": commit, "dirty": None if status is None else bool(status)}
 
 
 class RunFolder:
@@ -95,12 +117,21 @@ class RunFolder:
             self._tb = SummaryWriter(str(self.path / "tb"))
         return self._tb
 
-    def write_summary(self, summary: Mapping[str, Any]) -> dict[str, Any]:
-        """Write ``summary.json`` with the job's keys plus wall time, library versions and the CPU."""
-        out = {"wall_s": round(time.time() - self.started, 3)}
+    def write_summary(self, summary: Mapping[str, Any], status: str = "completed") -> dict[str, Any]:
+        """Write ``summary.json``: the job's keys completed to :data:`CONTRACT_KEYS` (wall time, throughput, the
+        run's ``status``: completed, failed or interrupted, library versions, the CPU and the git commit)."""
+        out: dict[str, Any] = {"wall_s": round(time.time() - self.started, 3), "status": status}
         out.update({k: _jsonable(v) for k, v in summary.items()})
+        for key in ("eval_return", "env_steps"):
+            out.setdefault(key, None)
+        out.setdefault("restarts", 0)
+        out.setdefault("dropped_messages", 0)
+        if "env_steps_per_s" not in out:
+            steps, wall = out["env_steps"], out["wall_s"]
+            out["env_steps_per_s"] = round(steps / wall, 1) if isinstance(steps, (int, float)) and wall > 0 else None
         out.setdefault("versions", library_versions())
         out.setdefault("cpu", cpu_info())
+        out.setdefault("git", git_state())
         (self.path / "summary.json").write_text(json.dumps(out, indent=2, sort_keys=True))
         return out
 

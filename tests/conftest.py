@@ -1,12 +1,21 @@
-"""Shared fixtures: one local Ray instance per test session, started lazily."""
+"""Shared fixtures: one local Ray instance per test session, started lazily; one torch thread for tiny nets.
+
+Every test that uses ``ray_session`` is marked ``ray`` here, so ``-m "not ray"`` leaves out every test that
+starts Ray through the fixture."""
 from __future__ import annotations
 
 import os
 
 import pytest
+import torch
 
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-os.environ.setdefault("DISTIRL_NO_PROGRESS", "1")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if "ray_session" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.ray)
 
 
 @pytest.fixture(scope="session")
@@ -18,3 +27,12 @@ def ray_session():
         ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Tiny networks: one torch thread avoids contention on a 2-core machine."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -93,3 +93,17 @@ def test_job_context_keeps_an_explicit_worker_count():
     assert JobContext(workers=1).num_workers(4) == 1 and JobContext().num_workers(4) == 4
     with pytest.raises(ConfigError, match="--workers"):
         JobContext(workers=0)
+
+
+@pytest.mark.parametrize("config, override, section, needs", [
+    ("configs/trpo_qube.yaml", "ppo.gamma=0.5", "ppo", "learner.algorithm: ppo"),
+    ("configs/expert_hopper.yaml", "trpo.max_kl=0.02", "trpo", "learner.algorithm: trpo"),
+    ("configs/mpc_pendulum.yaml", "planner.sa.t0_scale=2.0", "planner.sa", "planner.optimizer: sa"),
+])
+def test_a_section_the_job_does_not_use_is_an_error(config, override, section, needs):
+    with pytest.raises(ConfigError) as info:
+        resolve_config(config, [override])
+    msg = str(info.value)
+    assert f"section '{section}'" in msg and needs in msg and override.split("=")[0] in msg
+    if section == "planner.sa":                        # the setting that uses it makes it valid
+        assert resolve_config(config, [needs.replace(": ", "="), override])[1].planner.sa.t0_scale == 2.0

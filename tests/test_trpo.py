@@ -12,13 +12,7 @@ from distirl.rl.trpo import (TRPO, TRPOConfig, backtracking_line_search, conjuga
                              fisher_vector_product, fit_value, flat_params, set_flat_params)
 from distirl.types import Batch
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Tiny networks: one thread avoids contention on this shared 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 

@@ -65,6 +65,10 @@ class RLJobConfig:
         if self.job == "trpo" and self.learner.algorithm != "trpo":
             raise ValueError(f"job 'trpo' needs learner.algorithm: trpo, got {self.learner.algorithm!r}")
 
+    def unused_sections(self) -> dict[str, str]:
+        """The policy optimiser's section that ``learner.algorithm`` does not pick."""
+        return {name: f"learner.algorithm: {name}" for name in ("ppo", "trpo") if name != self.learner.algorithm}
+
 
 class Backend(Protocol):
     """What the driver loop needs from a backend."""

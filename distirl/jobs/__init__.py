@@ -64,7 +64,12 @@ class Job:
     """A config dataclass and the function that runs it."""
 
     config_cls: type
+    """The job's frozen config dataclass."""
     run: Callable[[Any, Any, JobContext], dict[str, Any]]
+    """``run(cfg, folder, ctx) -> summary keys``."""
+    workers: str = ""
+    """What ``--workers N`` sets in this job (e.g. ``workers.num_workers``); empty: the job has no workers and
+    ``--workers`` is refused."""
 
 
 def get_job(name: str, source: str = "<config>") -> Job:

@@ -1,6 +1,6 @@
 """``job: mpc``: learned-dynamics MPC (Nagabandi et al. 2018) with RS / SA / ABC / CEM, optionally on planner actors.
 
-Summary keys: ``optimizer``, ``eval_return_mean`` / ``_std`` (10 episodes), ``planning_ms_per_step``,
+Summary keys: ``optimizer``, ``eval_return`` (the mean of 10 episodes, also ``eval_return_mean``) and ``_std``, ``planning_ms_per_step``,
 ``candidates_per_s``, ``predict_path`` (how the model predicts on this CPU), ``model_one_step_mse`` and the H-step error on held-out episodes, ``env_steps``.
 The final model is written to ``checkpoints/dynamics.npz`` (``DynamicsModel.load``; ``python -m distirl.tools.mpc_reference
 --model RUN`` plans on it).
@@ -8,7 +8,7 @@ The final model is written to ``checkpoints/dynamics.npz`` (``DynamicsModel.load
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -132,8 +132,19 @@ def eval_seed_base(seed: int) -> int:
     return 10_000_000 + 1000 * seed
 
 
+def with_workers(cfg: MPCJobConfig, workers: int | None) -> MPCJobConfig:
+    """``cfg`` with ``--workers`` as its rollout workers (``actors.rollout_workers``); unchanged for None."""
+    if workers is None:
+        return cfg
+    try:
+        return replace(cfg, actors=replace(cfg.actors, rollout_workers=workers))
+    except ValueError as exc:
+        raise ConfigError(f"--workers {workers} (actors.rollout_workers): {exc}") from None
+
+
 def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
     """Algorithm 1, then evaluation of the final controller; returns the summary keys."""
+    cfg = with_workers(cfg, ctx.workers)
     torch.set_num_threads(cfg.torch_threads)
     env = make_env(cfg.env)
     if not isinstance(env.action_space, gym.spaces.Box):
@@ -202,6 +213,7 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
     summary: dict[str, Any] = {
         "env_id": cfg.env.id,
         "optimizer": cfg.planner.optimizer,
+        "eval_return": float(returns.mean()),
         "eval_return_mean": float(returns.mean()),
         "eval_return_std": float(returns.std()),
         "eval_returns": [float(r) for r in returns],
@@ -221,6 +233,7 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
         "planner_actors": cfg.actors.num_planners,
         "rollout_workers": cfg.actors.rollout_workers,
         "dropped_messages": sum(collector.rejected.values()) if cfg.actors.rollout_workers else 0,
+        "restarts": 0,
         "unexpected_episodes": collector.unexpected if cfg.actors.rollout_workers else 0,
     }
     if cfg.env.id.startswith("distirl/CartpoleSwing"):
@@ -252,4 +265,4 @@ def cartpole_held(episodes: list[Episode], tol: float = 0.2) -> int:
     return sum(1 for e in episodes if not e.terminated and second_half_deviation(e) < tol)
 
 
-JOBS = {"mpc": Job(config_cls=MPCJobConfig, run=run_mpc)}
+JOBS = {"mpc": Job(config_cls=MPCJobConfig, run=run_mpc, workers="actors.rollout_workers")}

@@ -2,4 +2,4 @@
 from distirl.actors.runner import RLJobConfig, run_rl_job
 from distirl.jobs import Job
 
-JOBS = {"ppo": Job(config_cls=RLJobConfig, run=run_rl_job), "trpo": Job(config_cls=RLJobConfig, run=run_rl_job)}
+JOBS = {name: Job(config_cls=RLJobConfig, run=run_rl_job, workers="workers.num_workers") for name in ("ppo", "trpo")}

@@ -185,6 +185,7 @@ def run_learner(cfg: Any, folder: Any, ctx: JobContext, learner_cls: type) -> di
     return {
         **score.as_dict(),
         **_optimum_keys(best),
+        "eval_return": score.expected_return,
         "episodes": learner.episodes,
         "episodes_to_target": episodes_to_target,
         "target_win_rate": target,
@@ -246,6 +247,8 @@ def run_dp(cfg: Easy21DPJob, folder: Any, ctx: JobContext) -> dict[str, Any]:
     return {
         **score.as_dict(),
         **_optimum_keys(best),
+        "eval_return": score.expected_return,
+        "env_steps": 0,
         "episodes": 0,
         "iterations": result.iterations,
         "solve_s": solve_s,

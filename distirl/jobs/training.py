@@ -37,11 +37,18 @@ def run_training(config: str | Path | None = None, overrides: Sequence[str] = ()
             raise ConfigError(f"--resume {ctx.resume}: no config.yaml in that folder")
         config = ctx.resume / "config.yaml"
     job, cfg = resolve_config(config or DEFAULT_CONFIG, overrides)
+    if ctx.workers is not None and not job.workers:
+        raise ConfigError(f"--workers: job '{cfg.job}' has no workers to set (it runs in one process)")
     run_cfg: RunConfig = cfg.run
     folder = RunFolder(ctx.resume) if ctx.resume is not None else RunFolder.create(run_cfg.out, run_cfg.name, cfg.job)
     folder.write_config(to_dict(cfg))
     try:
         summary = job.run(cfg, folder, ctx)
+    except BaseException as exc:
+        status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+        folder.write_summary({"error": f"{type(exc).__name__}: {exc}"[:2000]}, status=status)
+        raise
+    else:
         folder.write_summary(summary)
     finally:
         folder.close()

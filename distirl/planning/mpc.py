@@ -69,6 +69,10 @@ class PlannerConfig:
             raise ValueError(f"planner.knots must be 0 or in [2, horizon={self.horizon}], got {self.knots}")
         self.optimizer_config()     # budget/population checks with the planner's key names
 
+    def unused_sections(self) -> dict[str, str]:
+        """The settings of the optimisers that ``planner.optimizer`` does not pick."""
+        return {name: f"planner.optimizer: {name}" for name in ("sa", "abc", "cem") if name != self.optimizer}
+
     def optimizer_config(self, budget: int | None = None) -> OptimizerConfig:
         """The optimiser's own config (``budget`` overrides, e.g. a restart's share)."""
         return OptimizerConfig(name=self.optimizer, budget=self.budget if budget is None else budget,
