@@ -1,7 +1,8 @@
 """Frozen data contracts that cross component boundaries.
 
-Arrays are time-major: ``T`` steps of ``M`` parallel environments. Shapes are checked on
-construction and a mismatch names the field and both sizes.
+Rollout arrays are time-major: ``T`` steps of ``M`` parallel environments. Tabular demonstrations
+are index trajectories, ``(M, T)``: M trajectories of T steps. Shapes are checked on construction
+and a mismatch names the field and both sizes.
 """
 from __future__ import annotations
 
@@ -129,3 +130,36 @@ class Batch:
     def __len__(self) -> int:
         return int(self.log_probs.shape[0])
 
+
+
+@dataclass(frozen=True)
+class TabularDemonstrations:
+    """M expert trajectories of T steps on a finite MDP, as state and action indices."""
+
+    states: np.ndarray
+    """(M, T) int64: state index at each step."""
+    actions: np.ndarray
+    """(M, T) int64: action taken in ``states[:, t]``."""
+
+    def __post_init__(self) -> None:
+        for name in ("states", "actions"):
+            arr = getattr(self, name)
+            if not isinstance(arr, np.ndarray):
+                raise TypeError(f"field '{name}' must be a numpy array, got {type(arr).__name__}")
+            if not np.issubdtype(arr.dtype, np.integer):
+                raise ValueError(f"field '{name}' must hold integer indices, got dtype {arr.dtype}")
+        if self.states.ndim != 2 or self.states.shape != self.actions.shape:
+            raise ValueError(f"fields 'states' {self.states.shape} and 'actions' {self.actions.shape} "
+                             "must share one (M, T) shape")
+        object.__setattr__(self, "states", self.states.astype(np.int64, copy=False))
+        object.__setattr__(self, "actions", self.actions.astype(np.int64, copy=False))
+
+    @property
+    def n(self) -> int:
+        """Number of trajectories M."""
+        return int(self.states.shape[0])
+
+    @property
+    def length(self) -> int:
+        """Steps per trajectory T."""
+        return int(self.states.shape[1])

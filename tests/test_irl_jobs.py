@@ -1,6 +1,7 @@
 """IRL jobs through the real CLI path, and the MountainCar discretisation, model and demonstrations."""
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -11,7 +12,7 @@ from distirl.cli import main as launch
 from distirl.config import ConfigError
 from distirl.envs import mountaincar as mc
 from distirl.envs.tabular_mdp import MDPError, TabularMDP
-from distirl.irl.solve import expected_value_difference, reward_correlation
+from distirl.irl.reward_metrics import expected_value_difference, reward_correlation
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -30,38 +31,55 @@ def _run(tmp_path: Path, config: str, *sets: str) -> Path:
     ("irl_linear_gridworld.yaml", ("env.size=5",)),
     ("irl_deep_maxent_objectworld.yaml", ("env.size=6", "env.n_objects=6", "env.horizon=12", "deep.iterations=20")),
 ])
-def test_tabular_job_writes_the_contract_and_figures_recompute(tmp_path, config, sets):
+def test_tabular_job_recovers_a_useful_reward_and_figures_recompute(tmp_path, config, sets):
     folder = _run(tmp_path, config, *sets)
     summary = json.loads((folder / "summary.json").read_text())
-    for key in ("evd", "evd_relative", "reward_correlation", "n_demos"):
-        assert key in summary
     mdp = TabularMDP.load(str(folder / "mdp.npz"))
     reward = np.load(folder / "reward.npy")
+    assert reward.shape == (mdp.n_states,) == (summary["n_states"],) and np.all(np.isfinite(reward))
+    assert summary["status"] == "ok"
     # anyone can recompute the figures from the saved arrays
     again = expected_value_difference(mdp, mdp.true_reward, reward)
     assert again["evd"] == pytest.approx(summary["evd"], abs=1e-9)
     assert again["evd_relative"] == pytest.approx(summary["evd_relative"], abs=1e-9)
-    corr = reward_correlation(mdp.true_reward, reward)
-    assert (np.isnan(corr) and summary["reward_correlation"] is None) or corr == pytest.approx(summary["reward_correlation"])
+    assert reward_correlation(mdp.true_reward, reward) == pytest.approx(summary["reward_correlation"])
+    # the learned reward is useful: its optimal policy loses under 2 % of the optimal value (all four reach
+    # below 0.1 % here), less than a tenth of what a random reward's policy loses, and it correlates with the truth
+    random_evd = expected_value_difference(mdp, mdp.true_reward, np.random.default_rng(0).normal(size=mdp.n_states))
+    assert summary["evd_relative"] < 0.02 and summary["evd"] < 0.1 * random_evd["evd"]
+    assert summary["reward_correlation"] > 0.2
     assert (folder / "reward.png").exists()
 
 
-def test_app_job_curve_writes_evd_png(tmp_path):
+def test_maxent_job_curve_table_and_means(tmp_path):
     folder = _run(tmp_path, "irl_maxent_gridworld.yaml", "env.size=5", "env.horizon=10", "maxent.iterations=20",
-                  "curve.demo_counts=[1,8]", "curve.seeds=1")
+                  "curve.demo_counts=[1,8]", "curve.seeds=2")
     summary = json.loads((folder / "summary.json").read_text())
     assert [row["n_demos"] for row in summary["curve"]] == [1, 8]
-    assert (folder / "evd.png").exists() and (folder / "evd_table.csv").exists()
+    with open(folder / "evd_table.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(int(r["n_demos"]), int(r["seed"])) for r in rows] == [(1, 0), (1, 1), (8, 0), (8, 1)]
+    for mean in summary["curve"]:  # the summary's means are the table's
+        sel = [float(r["evd_relative"]) for r in rows if int(r["n_demos"]) == mean["n_demos"]]
+        assert mean["evd_relative"] == pytest.approx(np.mean(sel)) and mean["evd_relative_std"] == pytest.approx(np.std(sel))
+    # 8 demonstrations suffice on a 5x5 grid: every seed under 2 % (measured below 0.1 %)
+    eight = [r for r in rows if int(r["n_demos"]) == 8]
+    assert all(float(r["evd_relative"]) < 0.02 and float(r["reward_correlation"]) > 0.3 for r in eight)
+    assert (folder / "evd.png").exists()
 
 
-def test_app_job_on_objectworld_reports_feature_match(tmp_path):
+@pytest.mark.parametrize("expert_mu", ["exact", "demos"])
+def test_app_job_on_objectworld_matches_the_expert_features(tmp_path, expert_mu):
     cfg = tmp_path / "app.yaml"
     cfg.write_text("job: irl_app\nenv: {kind: objectworld, size: 6, n_objects: 6, features: continuous}\n"
-                   "app: {method: max_margin, max_iterations: 20}\n")
+                   f"app: {{method: max_margin, max_iterations: 20, epsilon: 0.001, expert_mu: {expert_mu}}}\n")
     assert launch(["--config", str(cfg), "--out", str(tmp_path / "out"), "--no-progress"]) == 0
     folder = next((tmp_path / "out").iterdir())
     summary = json.loads((folder / "summary.json").read_text())
-    assert summary["feature_match_error"] is not None and summary["iterations"] >= 1
+    # converged within the 20 steps: a mixture of the learners matches mu_E to within epsilon
+    assert summary["status"] == "converged" and 1 <= summary["iterations"] <= 20
+    assert summary["t"] <= 0.001 and summary["feature_match_error"] <= 0.001
+    assert summary["rl_steps"] == summary["iterations"] - 1
 
 
 def test_bad_config_values_are_config_errors(tmp_path):
@@ -74,6 +92,10 @@ def test_bad_config_values_are_config_errors(tmp_path):
                    "--set", "maxent.iterations=0"]) == 2
     assert launch(["--config", str(REPO / "configs" / "irl_maxent_gridworld.yaml"), "--out", str(tmp_path),
                    "--set", "maxent.bogus=1"]) == 2
+    with pytest.raises(ConfigError, match="irl_linear does not run on env.kind=mountaincar: it needs the expert"):
+        run_training(REPO / "configs" / "irl_linear_gridworld.yaml", ["env.kind=mountaincar"], out=tmp_path)
+    assert launch(["--config", str(REPO / "configs" / "irl_app_objectworld.yaml"), "--out", str(tmp_path),
+                   "--set", "expert_mu=demos"]) == 2  # the setting is app.expert_mu
 
 
 def test_discretise_matches_the_seed_layout_and_rejects_outside():

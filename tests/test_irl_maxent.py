@@ -9,12 +9,14 @@ import pytest
 
 from distirl.envs.gridworld import GridworldSpec, gridworld
 from distirl.envs.tabular_mdp import MDPError, TabularMDP
-from distirl.irl.demos import expert_policy, feature_counts, sample_trajectories
-from distirl.irl.maxent import (MaxEntConfig, MaxEntIRL, expected_svf_discounted, maxent_gradient,
-                                maxent_pass, soft_value_iteration_discounted,
+from distirl.irl.maxent import (MaxEntConfig, MaxEntIRL, expected_svf_discounted, maxent_expert_counts,
+                                maxent_gradient, maxent_pass, soft_value_iteration_discounted,
                                 soft_value_iteration_finite)
 from distirl.irl.maxent_reference import maxent_pass_loops
-from distirl.irl.solve import expected_value_difference
+from distirl.irl.problem import IRLProblem
+from distirl.irl.reward_metrics import expected_value_difference
+from distirl.irl.tabular_demos import expert_policy, feature_counts, sample_trajectories
+from distirl.types import TabularDemonstrations
 
 
 def random_mdp(S=6, A=3, K=4, seed=0, horizon=7, deterministic=False) -> TabularMDP:
@@ -107,24 +109,27 @@ def test_maxent_recovers_a_reward_with_small_evd():
     mdp = gridworld(GridworldSpec(size=8, slip=0.3, horizon=16))
     pi = expert_policy(mdp, mdp.true_reward)
     demos = sample_trajectories(mdp, pi, 64, 16, np.random.default_rng(0))
-    res = MaxEntIRL(mdp, MaxEntConfig(iterations=150, lr=0.05, optimizer="adam", l2=1.0)).fit(demos.states)
+    res = MaxEntIRL(MaxEntConfig(iterations=150, lr=0.05, optimizer="adam", l2=1.0)).fit(IRLProblem(mdp=mdp, demos=demos))
     assert res.history[-1]["objective"] > res.history[0]["objective"]
     assert expected_value_difference(mdp, mdp.true_reward, res.reward)["evd_relative"] < 0.05
     # the learned reward ranks the goal highest
     assert int(np.argmax(res.reward)) == int(np.argmax(mdp.true_reward))
 
 
-def test_fit_rejects_states_outside_the_grid():
+def test_problem_rejects_states_outside_the_grid_and_fit_needs_demos():
     mdp = gridworld(GridworldSpec(size=3))
-    with pytest.raises(MDPError, match=r"index \(0, 2\): state 9"):
-        MaxEntIRL(mdp, MaxEntConfig(iterations=2)).fit(np.array([[0, 1, 9]]))
+    demos = TabularDemonstrations(states=np.array([[0, 1, 9]]), actions=np.zeros((1, 3), dtype=np.int64))
+    with pytest.raises(MDPError, match=r"'states' index \(0, 2\): state 9"):
+        IRLProblem(mdp=mdp, demos=demos)
+    with pytest.raises(MDPError, match=r"MaxEnt IRL needs.*'demos'"):
+        MaxEntIRL(MaxEntConfig(iterations=2)).fit(IRLProblem(mdp=mdp))
 
 
 def test_expert_counts_are_discounted_only_in_the_discounted_variant():
     mdp = random_mdp()
     states = np.array([[0, 1, 2]])
     f = mdp.features
-    assert np.allclose(MaxEntIRL(mdp, MaxEntConfig(iterations=1)).expert_counts(states), f[0] + f[1] + f[2])
-    disc = MaxEntIRL(mdp, MaxEntConfig(iterations=1, variant="discounted")).expert_counts(states)
+    assert np.allclose(maxent_expert_counts(mdp, states, "finite"), f[0] + f[1] + f[2])
+    disc = maxent_expert_counts(mdp, states, "discounted")
     assert np.allclose(disc, f[0] + 0.8 * f[1] + 0.64 * f[2])
     assert np.allclose(feature_counts(f, states), f[0] + f[1] + f[2])

@@ -1,15 +1,22 @@
-"""TabularMDP validation, gridworld/objectworld generators and exact planning, against plain loops."""
+"""TabularMDP validation, gridworld/objectworld generators, exact planning and the shared value iteration,
+against plain loops; the tabular demonstrations contract."""
 from __future__ import annotations
+
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from distirl import bellman
+
 from distirl.envs.gridworld import (GridworldSpec, ObjectworldSpec, grid_transitions, gridworld,
                                     objectworld, objectworld_layout)
 from distirl.envs.tabular_mdp import MDPError, TabularMDP, validate_trajectories
-from distirl.irl.demos import empirical_svf, expert_policy, sample_trajectories
-from distirl.irl.solve import (expected_value_difference, greedy_policy, policy_value,
-                               state_occupancy, value_iteration)
+from distirl.irl.exact_mdp import greedy_policy, policy_value, state_occupancy, value_iteration
+from distirl.irl.reward_metrics import expected_value_difference
+from distirl.irl.tabular_demos import empirical_svf, expert_policy, sample_trajectories
+from distirl.tabular import dp
+from distirl.types import TabularDemonstrations
 
 
 def random_mdp(S=5, A=3, K=4, seed=0, discount=0.9, horizon=6) -> TabularMDP:
@@ -88,6 +95,64 @@ def test_value_iteration_matches_exact_policy_evaluation():
     for _ in range(50):
         other = np.eye(3)[rng.integers(3, size=7)]
         assert np.all(policy_value(mdp, other, mdp.true_reward) <= V + 1e-8)
+
+
+def plain_value_iteration(P, R, gamma, tol):
+    """S&B section 4.4, one state and one action at a time (lists, no numpy)."""
+    S, A = len(R), len(R[0])
+    v = [0.0] * S
+    while True:
+        new = [max(R[s][a] + gamma * sum(P[s][a][k] * v[k] for k in range(S)) for a in range(A)) for s in range(S)]
+        delta = max(abs(new[s] - v[s]) for s in range(S))
+        v = new
+        if delta < tol:
+            return np.array(v)
+
+
+@pytest.mark.parametrize("reward_shape", ["S", "SA"])
+def test_both_value_iterations_match_a_plain_loop(reward_shape):
+    """The IRL caller (sparse lookahead, state or state-action reward) and the tabular caller (dense lookahead)
+    of the one value iteration both reach the plain loop's V*."""
+    mdp = random_mdp(S=7, A=3, seed=4)
+    rng = np.random.default_rng(5)
+    r = mdp.true_reward if reward_shape == "S" else rng.normal(size=(7, 3))
+    R = np.repeat(r[:, None], 3, axis=1) if r.ndim == 1 else r
+    v_ref = plain_value_iteration(mdp.P.tolist(), R.tolist(), mdp.discount, 1e-13)
+    V, Q = value_iteration(mdp, r, tol=1e-13)
+    assert np.allclose(V, v_ref, atol=1e-10) and np.allclose(Q.max(axis=1), V, atol=1e-10)
+    res = dp.value_iteration(SimpleNamespace(P=mdp.P, R=R), dp.DPConfig(gamma=mdp.discount, tol=1e-13))
+    assert np.allclose(res.v, v_ref, atol=1e-10)
+    assert np.array_equal(res.policy, Q.argmax(axis=1))
+
+
+def test_shared_value_iteration_trace_cap_and_callback():
+    mdp = random_mdp(S=6, A=2, seed=1)
+    seen = []
+
+    def lookahead(v):
+        return mdp.true_reward[:, None] + mdp.discount * np.einsum("sak,k->sa", mdp.P, v)
+
+    res = bellman.value_iteration(lookahead, 6, tol=1e-9, max_iterations=10_000,
+                                  on_iteration=lambda it, v: seen.append((it, v.copy())))
+    assert res.converged and res.iterations == len(res.history) == len(seen) and res.history[-1] < 1e-9
+    assert [it for it, _ in seen] == list(range(1, res.iterations + 1)) and np.array_equal(seen[-1][1], res.v)
+    # each logged change is the sup-norm step between successive callbacks; contraction by gamma
+    steps = [float(np.abs(b[1] - a[1]).max()) for a, b in zip(seen, seen[1:])]
+    assert np.allclose(steps, res.history[1:]) and all(b <= mdp.discount * a + 1e-12 for a, b in zip(steps, steps[1:]))
+    capped = bellman.value_iteration(lookahead, 6, tol=1e-9, max_iterations=3)
+    assert not capped.converged and capped.iterations == 3 and np.array_equal(capped.v, seen[2][1])
+    with pytest.raises(RuntimeError, match="did not reach tol"):
+        dp.value_iteration(SimpleNamespace(P=mdp.P, R=np.repeat(mdp.true_reward[:, None], 2, 1)),
+                           dp.DPConfig(gamma=mdp.discount, max_iterations=3))
+
+
+def test_tabular_demonstrations_contract():
+    d = TabularDemonstrations(states=np.zeros((3, 4), dtype=np.int32), actions=np.ones((3, 4), dtype=np.int64))
+    assert d.states.dtype == np.int64 and (d.n, d.length) == (3, 4)
+    with pytest.raises(ValueError, match=r"'states' \(3, 4\) and 'actions' \(3, 5\)"):
+        TabularDemonstrations(states=np.zeros((3, 4), dtype=int), actions=np.zeros((3, 5), dtype=int))
+    with pytest.raises(ValueError, match="'states' must hold integer indices"):
+        TabularDemonstrations(states=np.zeros((3, 4)), actions=np.zeros((3, 4), dtype=int))
 
 
 def test_state_occupancy_matches_power_series_loop():

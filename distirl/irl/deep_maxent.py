@@ -3,15 +3,17 @@ back-propagating the MaxEnt gradient dL/dr(s) = D_E(s) - E[D(s)] (expert minus e
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 import torch
 from torch import nn
 
-from distirl.envs.tabular_mdp import MDPError, TabularMDP, validate_trajectories
-from distirl.irl.demos import empirical_svf
-from distirl.irl.maxent import IRLResult, maxent_objective_and_svf
+from distirl.envs.tabular_mdp import MDPError
+from distirl.irl.maxent import maxent_objective_and_svf
+from distirl.irl.problem import IRLProblem
+from distirl.irl.result import IRLResult
+from distirl.irl.tabular_demos import empirical_svf
 
 
 @dataclass(frozen=True)
@@ -36,10 +38,14 @@ class DeepMaxEntConfig:
     """Torch seed of the initial weights."""
     log_every: int = 10
     """Record metrics every this many iterations."""
+    threads: int = 1
+    """torch intra-op threads while fitting (restored afterwards); a small MLP gains nothing from more."""
 
     def __post_init__(self) -> None:
         if self.iterations < 1:
             raise MDPError(f"deep_maxent.iterations must be >= 1, got {self.iterations}")
+        if self.threads < 1:
+            raise MDPError(f"deep_maxent.threads must be >= 1, got {self.threads}")
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise MDPError(f"deep_maxent.hidden must list positive widths, got {self.hidden}")
 
@@ -56,40 +62,54 @@ def reward_mlp(n_in: int, hidden: tuple[int, ...], activation: str) -> nn.Module
     return nn.Sequential(*layers)
 
 
+def init_reward_net(n_features: int, cfg: DeepMaxEntConfig) -> nn.Module:
+    """The reward MLP with its seeded initial weights, in float64."""
+    torch.manual_seed(cfg.seed)
+    return reward_mlp(n_features, cfg.hidden, cfg.activation).double()
+
+
+def train_reward_net(net: nn.Module, problem: IRLProblem, cfg: DeepMaxEntConfig) -> tuple[dict, ...]:
+    """Adam ascent of the MaxEnt objective through ``net``, in place; returns the logged metrics."""
+    mdp, states = problem.mdp, problem.demos.states
+    phi = torch.as_tensor(mdp.features, dtype=torch.float64)
+    gamma = 1.0 if cfg.variant == "finite" else mdp.discount
+    svf_E = empirical_svf(mdp.n_states, states, gamma)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    history = []
+    for it in range(cfg.iterations):
+        r = net(phi).squeeze(-1)
+        obj, grad_r = maxent_objective_and_svf(mdp, r.detach().numpy(), svf_E, variant=cfg.variant, T=states.shape[1])
+        r_np = r.detach().numpy()
+        obj -= 0.5 * cfg.reward_l2 * float(r_np @ r_np)
+        grad_r = grad_r - cfg.reward_l2 * r_np
+        opt.zero_grad()
+        # ascent on L: minimise -L, whose gradient in r is -(svf_E - D - reward_l2 r)
+        r.backward(-torch.as_tensor(grad_r))
+        opt.step()
+        if it % cfg.log_every == 0 or it == cfg.iterations - 1:
+            history.append({"iteration": it, "objective": obj, "grad_norm": float(np.linalg.norm(grad_r))})
+    return tuple(history)
+
+
 class DeepMaxEntIRL:
     """MaxEnt IRL with a neural reward over state features."""
 
-    def __init__(self, mdp: TabularMDP, cfg: DeepMaxEntConfig) -> None:
-        self.mdp = mdp
+    config_cls: ClassVar[type] = DeepMaxEntConfig
+    requires: ClassVar[frozenset[str]] = frozenset({"demos"})
+
+    def __init__(self, cfg: DeepMaxEntConfig) -> None:
         self.cfg = cfg
-        torch.manual_seed(cfg.seed)
-        self.net = reward_mlp(mdp.n_features, cfg.hidden, cfg.activation).double()
-        self.phi = torch.as_tensor(mdp.features, dtype=torch.float64)
 
-    def reward(self) -> np.ndarray:
-        """Current reward over states (S,)."""
-        with torch.no_grad():
-            return self.net(self.phi).squeeze(-1).numpy().copy()
-
-    def fit(self, states: np.ndarray) -> IRLResult:
-        """Train the reward MLP on demonstration states (M, T)."""
-        cfg = self.cfg
-        states, _ = validate_trajectories(self.mdp, states)
-        gamma = 1.0 if cfg.variant == "finite" else self.mdp.discount
-        svf_E = empirical_svf(self.mdp.n_states, states, gamma)
-        opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        history = []
-        for it in range(cfg.iterations):
-            r = self.net(self.phi).squeeze(-1)
-            obj, grad_r = maxent_objective_and_svf(self.mdp, r.detach().numpy(), svf_E,
-                                                   variant=cfg.variant, T=states.shape[1])
-            r_np = r.detach().numpy()
-            obj -= 0.5 * cfg.reward_l2 * float(r_np @ r_np)
-            grad_r = grad_r - cfg.reward_l2 * r_np
-            opt.zero_grad()
-            # ascent on L: minimise -L, whose gradient in r is -(svf_E - D - reward_l2 r)
-            r.backward(-torch.as_tensor(grad_r))
-            opt.step()
-            if it % cfg.log_every == 0 or it == cfg.iterations - 1:
-                history.append({"iteration": it, "objective": obj, "grad_norm": float(np.linalg.norm(grad_r))})
-        return IRLResult(reward=self.reward(), weights=None, history=tuple(history))
+    def fit(self, problem: IRLProblem) -> IRLResult:
+        """Train a freshly seeded reward MLP on the demonstrations; the reward is its output per state."""
+        problem.require(self.requires, "deep MaxEnt IRL")
+        threads = torch.get_num_threads()
+        torch.set_num_threads(self.cfg.threads)
+        try:
+            net = init_reward_net(problem.mdp.n_features, self.cfg)
+            history = train_reward_net(net, problem, self.cfg)
+            with torch.no_grad():
+                reward = net(torch.as_tensor(problem.mdp.features, dtype=torch.float64)).squeeze(-1).numpy().copy()
+        finally:
+            torch.set_num_threads(threads)
+        return IRLResult(reward=reward, weights=None, history=history, info={"net": net})

@@ -7,12 +7,14 @@ subject to ``(P_a1 - P_a)(I - gamma P_a1)^{-1} R >= 0`` for every a != a1 and ``
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from distirl.envs.tabular_mdp import MDPError, TabularMDP
-from distirl.irl.maxent import IRLResult
-from distirl.irl.solver import SolverResult, solve
+from distirl.irl.convex import SolverResult, solve
+from distirl.irl.problem import IRLProblem
+from distirl.irl.result import IRLResult
 
 
 @dataclass(frozen=True)
@@ -68,15 +70,20 @@ def linear_irl_lp(mdp: TabularMDP, a1: np.ndarray, cfg: LinearIRLConfig) -> Solv
 class LinearIRL:
     """Ng & Russell's finite-state LP as a plain object; the expert policy is known (as in the paper)."""
 
-    def __init__(self, mdp: TabularMDP, cfg: LinearIRLConfig) -> None:
-        self.mdp = mdp
+    config_cls: ClassVar[type] = LinearIRLConfig
+    requires: ClassVar[frozenset[str]] = frozenset({"expert_policy"})
+
+    def __init__(self, cfg: LinearIRLConfig) -> None:
         self.cfg = cfg
 
-    def fit(self, a1: np.ndarray) -> IRLResult:
-        """Learn a state reward from the expert's deterministic policy ``a1`` (S,)."""
-        res = linear_irl_lp(self.mdp, a1, self.cfg)
-        reward = res.x if res.ok else np.zeros(self.mdp.n_states)
+    def fit(self, problem: IRLProblem) -> IRLResult:
+        """Learn a state reward from the expert's policy, taken greedily as ``a1(s) = argmax_a pi_E(a|s)``."""
+        problem.require(self.requires, "linear IRL")
+        mdp = problem.mdp
+        res = linear_irl_lp(mdp, problem.expert_policy.argmax(axis=1), self.cfg)
+        reward = res.x if res.ok else np.zeros(mdp.n_states)
         return IRLResult(reward=reward, weights=None,
                          history=({"status": res.status, "objective": res.value},),
                          status="ok" if res.ok else res.status,
+                         summary={"n_demos": 0, "expert_policy_known": True},
                          info={"solver": res.status, "constraints": list(res.constraints)})

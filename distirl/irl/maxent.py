@@ -11,13 +11,16 @@ whose gradient is exactly ``f_tilde - sum_s D_s phi(s)`` (expert minus expected 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from distirl.envs.tabular_mdp import MDPError, TabularMDP
+from distirl.irl.problem import IRLProblem
+from distirl.irl.result import IRLResult
+from distirl.irl.tabular_demos import feature_counts
 
 
 def logsumexp(x: np.ndarray, axis: int) -> np.ndarray:
@@ -207,50 +210,34 @@ class MaxEntConfig:
             raise MDPError(f"maxent.lr must be > 0, got {self.lr}")
 
 
-@dataclass(frozen=True)
-class IRLResult:
-    """What an IRL algorithm learned, and its trace."""
-
-    reward: np.ndarray
-    """Learned reward over states (S,)."""
-    weights: np.ndarray | None
-    """Learned weights (K,) where the reward is linear in features."""
-    history: tuple[dict, ...]
-    """Per-logged-iteration metrics."""
-    status: str = "ok"
-    """'ok', or the solver status that stopped the algorithm."""
-    info: dict | None = None
-    """Algorithm-specific extras (e.g. APP's feature-matching error)."""
+def maxent_expert_counts(mdp: TabularMDP, states: np.ndarray, variant: str) -> np.ndarray:
+    """Expert feature counts ``f_tilde``: undiscounted ('finite') or discounted ('discounted')."""
+    gamma = 1.0 if variant == "finite" else mdp.discount
+    return feature_counts(mdp.features, states, gamma)
 
 
 class MaxEntIRL:
     """Linear-reward MaxEnt IRL by gradient ascent on the dual (Ziebart et al. 2008)."""
 
-    def __init__(self, mdp: TabularMDP, cfg: MaxEntConfig) -> None:
-        self.mdp = mdp
+    config_cls: ClassVar[type] = MaxEntConfig
+    requires: ClassVar[frozenset[str]] = frozenset({"demos"})
+
+    def __init__(self, cfg: MaxEntConfig) -> None:
         self.cfg = cfg
 
-    def expert_counts(self, states: np.ndarray) -> np.ndarray:
-        """Expert feature counts: undiscounted (finite) or discounted, per the variant."""
-        from distirl.irl.demos import feature_counts
-
-        gamma = 1.0 if self.cfg.variant == "finite" else self.mdp.discount
-        return feature_counts(self.mdp.features, states, gamma)
-
-    def fit(self, states: np.ndarray) -> IRLResult:
-        """Learn theta from demonstration states (M, T); T should equal the MDP horizon (finite)."""
-        from distirl.envs.tabular_mdp import validate_trajectories
-
-        states, _ = validate_trajectories(self.mdp, states)
-        f_E = self.expert_counts(states)
-        theta = np.zeros(self.mdp.n_features)
-        opt = make_ascent(self.cfg.optimizer, self.cfg.lr, theta.shape)
+    def fit(self, problem: IRLProblem) -> IRLResult:
+        """Learn theta from the demonstrations; their length T should equal the MDP horizon (finite)."""
+        problem.require(self.requires, "MaxEnt IRL")
+        mdp, cfg, states = problem.mdp, self.cfg, problem.demos.states
+        f_E = maxent_expert_counts(mdp, states, cfg.variant)
+        theta = np.zeros(mdp.n_features)
+        opt = make_ascent(cfg.optimizer, cfg.lr, theta.shape)
         history = []
-        for it in range(self.cfg.iterations):
-            obj, g = maxent_gradient(self.mdp, theta, f_E, variant=self.cfg.variant, T=states.shape[1])
-            obj -= 0.5 * self.cfg.l2 * float(theta @ theta)
-            g = g - self.cfg.l2 * theta
-            if it % self.cfg.log_every == 0 or it == self.cfg.iterations - 1:
+        for it in range(cfg.iterations):
+            obj, g = maxent_gradient(mdp, theta, f_E, variant=cfg.variant, T=states.shape[1])
+            obj -= 0.5 * cfg.l2 * float(theta @ theta)
+            g = g - cfg.l2 * theta
+            if it % cfg.log_every == 0 or it == cfg.iterations - 1:
                 history.append({"iteration": it, "objective": obj, "grad_norm": float(np.linalg.norm(g))})
             theta = opt.step(theta, g)
-        return IRLResult(reward=self.mdp.features @ theta, weights=theta, history=tuple(history))
+        return IRLResult(reward=mdp.features @ theta, weights=theta, history=tuple(history))

@@ -6,13 +6,15 @@ mu are discounted state-action visitation counts; subgradient ``lambda w + F (mu
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from distirl.envs.tabular_mdp import MDPError, TabularMDP
-from distirl.irl.demos import Demonstrations, empirical_sa_visitation
-from distirl.irl.maxent import IRLResult
-from distirl.irl.solve import greedy_policy, state_action_occupancy, value_iteration
+from distirl.irl.exact_mdp import greedy_policy, state_action_occupancy, value_iteration
+from distirl.irl.problem import IRLProblem
+from distirl.irl.result import IRLResult
+from distirl.irl.tabular_demos import empirical_sa_visitation
 
 
 @dataclass(frozen=True)
@@ -50,14 +52,16 @@ def loss_augmented_plan(mdp: TabularMDP, r: np.ndarray, loss: np.ndarray, horizo
 class MaximumMarginPlanning:
     """MMP with state features, planning from the demonstrations' start distribution."""
 
-    def __init__(self, mdp: TabularMDP, cfg: MMPConfig) -> None:
-        self.mdp = mdp
+    config_cls: ClassVar[type] = MMPConfig
+    requires: ClassVar[frozenset[str]] = frozenset({"demos"})
+
+    def __init__(self, cfg: MMPConfig) -> None:
         self.cfg = cfg
 
-    def fit(self, demos: Demonstrations) -> IRLResult:
-        """Learn weights w from demonstrations; reward ``phi @ w``."""
-        mdp, cfg = self.mdp, self.cfg
-        demos = demos.checked(mdp)
+    def fit(self, problem: IRLProblem) -> IRLResult:
+        """Learn weights w from the demonstrations; reward ``phi @ w``."""
+        problem.require(self.requires, "maximum margin planning")
+        mdp, cfg, demos = problem.mdp, self.cfg, problem.demos
         T = demos.states.shape[1]
         mu_E = empirical_sa_visitation(mdp.n_states, mdp.n_actions, demos, mdp.discount)
         p0 = np.bincount(demos.states[:, 0], minlength=mdp.n_states) / demos.n

@@ -8,22 +8,26 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from distirl.config import ConfigError, RunConfig
 from distirl.envs.gridworld import GridworldSpec, ObjectworldSpec, gridworld, objectworld
 from distirl.envs.tabular_mdp import MDPError, TabularMDP
-from distirl.irl.app import APPConfig, ApprenticeshipLearning
-from distirl.irl.deep_maxent import DeepMaxEntConfig, DeepMaxEntIRL
-from distirl.irl.demos import Demonstrations, expert_policy, feature_counts, sample_trajectories
-from distirl.irl.linear import LinearIRL, LinearIRLConfig
-from distirl.irl.maxent import IRLResult, MaxEntConfig, MaxEntIRL
-from distirl.irl.mmp import MaximumMarginPlanning, MMPConfig
-from distirl.irl.solve import (expected_value_difference, feature_expectations, optimal_policy,
-                               reward_correlation)
+from distirl.irl.app import APPConfig
+from distirl.irl.deep_maxent import DeepMaxEntConfig
+from distirl.irl.exact_mdp import optimal_policy
+from distirl.irl.linear import LinearIRLConfig
+from distirl.irl.maxent import MaxEntConfig
+from distirl.irl.mmp import MMPConfig
+from distirl.irl.problem import IRLProblem
+from distirl.irl.registry import IRLAlgorithm, make_irl
+from distirl.irl.result import IRLResult
+from distirl.irl.reward_metrics import score_reward
+from distirl.irl.tabular_demos import expert_policy, feature_counts, sample_trajectories
 from distirl.jobs import Job
+from distirl.types import TabularDemonstrations
 
 
 @dataclass(frozen=True)
@@ -138,9 +142,7 @@ class APPJobConfig(_Base):
     """irl_app: apprenticeship learning."""
 
     app: APPConfig = field(default_factory=APPConfig)
-    """APP settings."""
-    expert_mu: Literal["exact", "demos"] = "exact"
-    """Tabular worlds: expert feature expectations exact (known model and policy) or from demos."""
+    """APP settings (``app.expert_mu``: the expert's feature expectations exact or from the demonstrations)."""
 
 
 @dataclass(frozen=True)
@@ -181,38 +183,18 @@ def make_world(env: EnvSection) -> TabularMDP:
     raise ConfigError(f"env.kind {env.kind!r} is not a tabular world")
 
 
-def learn(cfg: Any, mdp: TabularMDP, demos: Demonstrations | None, pi_E: np.ndarray | None,
-          mu_fn: Callable | None = None, mu_E: np.ndarray | None = None) -> IRLResult:
-    """Run the job's algorithm on one MDP and demonstration set."""
-    if cfg.job == "irl_maxent":
-        return MaxEntIRL(mdp, cfg.maxent).fit(demos.states)
-    if cfg.job == "irl_deep_maxent":
-        import torch
-
-        torch.set_num_threads(1)
-        return DeepMaxEntIRL(mdp, cfg.deep).fit(demos.states)
-    if cfg.job == "irl_mmp":
-        return MaximumMarginPlanning(mdp, cfg.mmp).fit(demos)
-    if cfg.job == "irl_linear":
-        return LinearIRL(mdp, cfg.linear).fit(pi_E.argmax(axis=1))
-    if cfg.job == "irl_app":
-        T = None if cfg.expert_mu == "exact" and cfg.env.kind != "mountaincar" else demos.states.shape[1]
-        if mu_E is None:
-            mu_E = (feature_expectations(mdp, pi_E) if T is None
-                    else feature_counts(mdp.features, demos.states, mdp.discount))
-        app = ApprenticeshipLearning(
-            cfg.app, rl_step=lambda w: optimal_policy(mdp, mdp.features @ w),
-            feature_expectations=mu_fn or (lambda pi: feature_expectations(mdp, pi, horizon=T)),
-            initial_policy=lambda rng: np.eye(mdp.n_actions)[rng.integers(mdp.n_actions, size=mdp.n_states)])
-        return app.fit(mu_E, mdp.features)
-    raise ConfigError(f"unknown IRL job {cfg.job!r}")
+#: job name -> (name in distirl.irl.registry, the job config's field holding the algorithm's settings)
+JOB_ALGORITHMS: dict[str, tuple[str, str]] = {
+    "irl_linear": ("linear", "linear"), "irl_app": ("app", "app"), "irl_mmp": ("mmp", "mmp"),
+    "irl_maxent": ("maxent", "maxent"), "irl_deep_maxent": ("deep_maxent", "deep")}
 
 
-def score(mdp: TabularMDP, reward: np.ndarray) -> dict[str, float]:
-    """EVD, relative EVD and reward correlation of a learned reward."""
-    out = expected_value_difference(mdp, mdp.true_reward, reward)
-    out["reward_correlation"] = reward_correlation(mdp.true_reward, reward)
-    return out
+def algorithm_for(cfg: Any) -> IRLAlgorithm:
+    """The job's IRL algorithm, built from its own config section."""
+    if cfg.job not in JOB_ALGORITHMS:
+        raise ConfigError(f"unknown IRL job {cfg.job!r}; known: {sorted(JOB_ALGORITHMS)}")
+    name, section = JOB_ALGORITHMS[cfg.job]
+    return make_irl(name, getattr(cfg, section))
 
 
 def _log_history(folder: Any, res: IRLResult) -> list[str]:
@@ -230,10 +212,11 @@ def run_tabular(cfg: Any, folder: Any) -> dict[str, Any]:
     pi_E = expert_policy(mdp, mdp.true_reward, kind=cfg.demos.expert, beta=cfg.demos.beta)
     seed = cfg.run.seed + cfg.demos.seed
     demos = sample_trajectories(mdp, pi_E, cfg.demos.n_demos, mdp.horizon, np.random.default_rng(seed))
+    algorithm = algorithm_for(cfg)
     t0 = time.perf_counter()
-    res = learn(cfg, mdp, demos, pi_E)
+    res = algorithm.fit(IRLProblem(mdp=mdp, demos=demos, expert_policy=pi_E))
     learn_s = time.perf_counter() - t0
-    metrics = score(mdp, res.reward)
+    metrics = score_reward(mdp, res.reward)
     cols = _log_history(folder, res)
     mdp.save(str(folder.path / "mdp.npz"))
     np.save(folder.path / "reward.npy", res.reward)
@@ -243,27 +226,24 @@ def run_tabular(cfg: Any, folder: Any) -> dict[str, Any]:
     summary: dict[str, Any] = {
         "evd": metrics["evd"], "evd_relative": metrics["evd_relative"],
         "reward_correlation": metrics["reward_correlation"], "optimal_value": metrics["optimal_value"],
-        "n_demos": 0 if cfg.job == "irl_linear" else cfg.demos.n_demos, "learn_s": learn_s,
+        "n_demos": cfg.demos.n_demos, "learn_s": learn_s,
         "status": res.status, "n_states": mdp.n_states, "n_features": mdp.n_features,
     }
-    if cfg.job == "irl_app":
-        info = res.info or {}
-        summary.update({k: info.get(k) for k in ("iterations", "rl_steps", "t", "feature_match_error")})
-    if cfg.job == "irl_linear":
-        summary["expert_policy_known"] = True
+    summary.update(res.summary)
     if cfg.curve.demo_counts:
-        summary["curve"] = run_curve(cfg, mdp, pi_E, folder)
+        summary["curve"] = run_curve(cfg, algorithm, mdp, pi_E, folder)
     return summary
 
 
-def run_curve(cfg: Any, mdp: TabularMDP, pi_E: np.ndarray, folder: Any) -> list[dict[str, float]]:
+def run_curve(cfg: Any, algorithm: IRLAlgorithm, mdp: TabularMDP, pi_E: np.ndarray,
+              folder: Any) -> list[dict[str, float]]:
     """EVD and correlation against the number of demonstrations; writes evd.png and evd_table.csv."""
     rows = []
     for n in cfg.curve.demo_counts:
         for k in range(cfg.curve.seeds):
             rng = np.random.default_rng(cfg.run.seed + 7919 * (k + 1) + n)
             demos = sample_trajectories(mdp, pi_E, n, mdp.horizon, rng)
-            m = score(mdp, learn(cfg, mdp, demos, pi_E).reward)
+            m = score_reward(mdp, algorithm.fit(IRLProblem(mdp=mdp, demos=demos, expert_policy=pi_E)).reward)
             rows.append({"n_demos": n, "seed": k, "evd": m["evd"], "evd_relative": m["evd_relative"],
                          "reward_correlation": m["reward_correlation"]})
     return write_evd_curve(folder.path, rows, title=f"{cfg.job} on {cfg.env.kind} {cfg.env.size}x{cfg.env.size}")
@@ -274,8 +254,10 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
     from distirl.envs import mountaincar as mc
 
     m = cfg.mountaincar
-    if cfg.job not in ("irl_app", "irl_maxent", "irl_deep_maxent", "irl_mmp"):
-        raise ConfigError(f"{cfg.job} does not run on env.kind=mountaincar")
+    algorithm = algorithm_for(cfg)
+    if "expert_policy" in algorithm.requires:
+        raise ConfigError(f"{cfg.job} does not run on env.kind=mountaincar: it needs the expert's policy, "
+                          "and MountainCar runs have demonstrations only")
     spec = mc.MountainCarSpec(samples_per_cell=m.samples_per_cell, features=m.features, n_rbf=m.n_rbf,
                               discount=m.discount, horizon=m.horizon, seed=cfg.run.seed)
     t0 = time.perf_counter()
@@ -290,20 +272,20 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
     model_s = time.perf_counter() - t0
     raw, lengths = mc.load_expert_demos(m.demos_path)
     states, actions = mc.demos_to_states(raw[:, :m.horizon], np.minimum(lengths, m.horizon))
-    demos = Demonstrations(states=states, actions=actions)
+    demos = TabularDemonstrations(states=states, actions=actions)
     mu_fn = None
-    if cfg.job == "irl_app" and m.mc_rollouts > 0:
+    if m.mc_rollouts > 0:
         def mu_fn(pi: np.ndarray) -> np.ndarray:
             roll = mc.rollout_states(pi.argmax(axis=1), m.mc_rollouts, m.horizon, 50_000 + cfg.run.seed)
             return feature_counts(mdp.features, roll, mdp.discount)
     t1 = time.perf_counter()
-    res = learn(cfg, mdp, demos, None, mu_fn=mu_fn)
+    res = algorithm.fit(IRLProblem(mdp=mdp, demos=demos, feature_expectations=mu_fn))
     learn_s = time.perf_counter() - t1
     _log_history(folder, res)
     policy = optimal_policy(mdp, res.reward).argmax(axis=1)
     extra: dict[str, Any] = {}
-    if cfg.job == "irl_app":
-        closest = res.info["policies"][res.info["closest_learner"]].argmax(axis=1)
+    if res.policy is not None:  # the algorithm's own pick (APP): evaluate it and the reward's VI policy
+        closest = res.policy.argmax(axis=1)
         other = mc.evaluate_table_policy(closest if m.app_policy == "last" else policy, m.eval_episodes,
                                          seed=10_000 + cfg.run.seed)
         extra[f"true_return_{'closest' if m.app_policy == 'last' else 'last'}"] = float(other.mean())
@@ -321,9 +303,7 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
                "n_demos": int(raw.shape[0]), "model_s": model_s, "learn_s": learn_s, "eval_s": eval_s,
                "model_transitions": int(counts.sum()), "status": res.status,
                "evd": None, "evd_relative": None, "reward_correlation": None, **extra}
-    if cfg.job == "irl_app":
-        info = res.info or {}
-        summary.update({k: info.get(k) for k in ("iterations", "rl_steps", "t", "feature_match_error")})
+    summary.update(res.summary)
     return summary
 
 

@@ -1,5 +1,6 @@
 """Policy iteration and value iteration on an exact tabular model.
 
+Value iteration runs the shared loop of :mod:`distirl.bellman` on the model's dense lookahead.
 Reference: Sutton & Barto (2018), sections 4.3 (policy iteration) and 4.4 (value iteration).
 """
 from __future__ import annotations
@@ -9,6 +10,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from distirl import bellman
 from distirl.config import ConfigError
 from distirl.tabular.exact import as_policy_matrix, greedy, policy_evaluation, q_from_v
 
@@ -49,11 +51,6 @@ class DPResult:
     """Per iteration: PI, the number of changed actions; VI, the largest value change."""
 
 
-def bellman_optimality_backup(P: np.ndarray, R: np.ndarray, v: np.ndarray, gamma: float) -> np.ndarray:
-    """``(T v)(s) = max_a [R(s, a) + gamma sum_s' P(s' | s, a) v(s')]`` (S&B eq. 4.10)."""
-    return q_from_v(P, R, v, gamma).max(axis=1)
-
-
 #: called after each iteration with (iteration, values, greedy policy)
 IterationCallback = Callable[[int, np.ndarray, np.ndarray], None]
 
@@ -88,16 +85,13 @@ def policy_iteration(
 
 def value_iteration(model: Any, cfg: DPConfig = DPConfig(), on_iteration: IterationCallback | None = None) -> DPResult:
     """Repeated Bellman optimality backups until the change is below ``tol`` (S&B section 4.4)."""
-    v = np.zeros(model.R.shape[0])
-    history: list[float] = []
-    for it in range(1, cfg.max_iterations + 1):
-        v_new = bellman_optimality_backup(model.P, model.R, v, cfg.gamma)
-        delta = float(np.abs(v_new - v).max())
-        history.append(delta)
-        v = v_new
-        if on_iteration is not None:
-            on_iteration(it, v, greedy(q_from_v(model.P, model.R, v, cfg.gamma)))
-        if delta < cfg.tol:
-            q = q_from_v(model.P, model.R, v, cfg.gamma)
-            return DPResult(v=v, q=q, policy=greedy(q), iterations=it, history=history)
-    raise RuntimeError(f"value iteration did not reach tol {cfg.tol} in {cfg.max_iterations} iterations")
+
+    def lookahead(v: np.ndarray) -> np.ndarray:
+        return q_from_v(model.P, model.R, v, cfg.gamma)
+
+    callback = None if on_iteration is None else (lambda it, v: on_iteration(it, v, greedy(lookahead(v))))
+    res = bellman.value_iteration(lookahead, model.R.shape[0], tol=cfg.tol, max_iterations=cfg.max_iterations,
+                                  on_iteration=callback)
+    if not res.converged:
+        raise RuntimeError(f"value iteration did not reach tol {cfg.tol} in {cfg.max_iterations} iterations")
+    return DPResult(v=res.v, q=res.q, policy=greedy(res.q), iterations=res.iterations, history=list(res.history))

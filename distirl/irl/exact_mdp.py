@@ -1,4 +1,5 @@
-"""Exact planning on a tabular MDP: value iteration, policy evaluation, occupancies, EVD.
+"""Exact planning on a known tabular MDP: value iteration, policy evaluation, occupancies,
+feature expectations.
 
 Rewards are over states, ``r[s]`` (received in state s), unless a function says ``(S, A)``.
 References: Sutton & Barto (2018) ch. 4; Abbeel & Ng (2004) for feature expectations.
@@ -7,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from distirl import bellman
 from distirl.envs.tabular_mdp import MDPError, TabularMDP
 
 
@@ -28,16 +30,9 @@ def q_values(mdp: TabularMDP, r: np.ndarray, V: np.ndarray) -> np.ndarray:
 
 def value_iteration(mdp: TabularMDP, r: np.ndarray, *, tol: float = 1e-10,
                     max_iter: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
-    """Optimal ``V*`` and ``Q*`` for reward ``r`` (S,) or (S, A) under the discount."""
-    V = np.zeros(mdp.n_states)
-    for _ in range(max_iter):
-        Q = q_values(mdp, r, V)
-        V_new = Q.max(axis=1)
-        if np.max(np.abs(V_new - V)) < tol:
-            V = V_new
-            break
-        V = V_new
-    return V, q_values(mdp, r, V)
+    """Optimal ``V*`` and ``Q*`` for reward ``r`` (S,) or (S, A) under the discount (:mod:`distirl.bellman`)."""
+    res = bellman.value_iteration(lambda V: q_values(mdp, r, V), mdp.n_states, tol=tol, max_iterations=max_iter)
+    return res.v, res.q
 
 
 def greedy_policy(Q: np.ndarray, *, tie_tol: float = 1e-9) -> np.ndarray:
@@ -98,26 +93,3 @@ def feature_expectations(mdp: TabularMDP, pi: np.ndarray, features: np.ndarray |
 def expected_value(mdp: TabularMDP, pi: np.ndarray, r: np.ndarray) -> float:
     """``E_{s0 ~ p0}[V^pi(s0)]`` for reward ``r``."""
     return float(mdp.p0 @ policy_value(mdp, pi, r))
-
-
-def expected_value_difference(mdp: TabularMDP, true_r: np.ndarray, learned_r: np.ndarray) -> dict[str, float]:
-    """EVD: true value of the optimal policy minus that of the policy optimal for ``learned_r``.
-
-    Levine et al. (2011): both values are ``E_{p0}[V]`` under the true reward and the discount;
-    ``evd_relative`` divides by the optimal value.
-    """
-    pi_star = optimal_policy(mdp, true_r)
-    pi_hat = optimal_policy(mdp, learned_r)
-    v_star = expected_value(mdp, pi_star, true_r)
-    v_hat = expected_value(mdp, pi_hat, true_r)
-    evd = v_star - v_hat
-    return {"evd": evd, "evd_relative": evd / abs(v_star) if v_star != 0 else float("nan"),
-            "optimal_value": v_star, "learned_policy_value": v_hat}
-
-
-def reward_correlation(true_r: np.ndarray, learned_r: np.ndarray) -> float:
-    """Pearson correlation of learned and true reward over states (nan if either is constant)."""
-    a, b = np.ravel(true_r), np.ravel(learned_r)
-    if a.std() == 0 or b.std() == 0:
-        return float("nan")
-    return float(np.corrcoef(a, b)[0, 1])

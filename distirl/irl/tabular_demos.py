@@ -1,42 +1,13 @@
-"""Expert demonstrations on a tabular MDP: sampling from a policy and empirical statistics."""
+"""Expert demonstrations on a tabular MDP: expert policies, sampling trajectories from a policy, and
+their empirical statistics (feature counts, visitation). The data type is
+:class:`distirl.types.TabularDemonstrations`."""
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
-from distirl.envs.tabular_mdp import MDPError, TabularMDP, validate_trajectories
-from distirl.irl.solve import value_iteration
-
-
-@dataclass(frozen=True)
-class Demonstrations:
-    """M trajectories of T steps as state and action indices."""
-
-    states: np.ndarray
-    """State indices, shape (M, T), int64."""
-    actions: np.ndarray
-    """Action indices, shape (M, T), int64 (the action taken in ``states[:, t]``)."""
-
-    def __post_init__(self) -> None:
-        s = np.asarray(self.states)
-        a = np.asarray(self.actions)
-        if s.ndim != 2 or s.shape != a.shape:
-            raise MDPError(f"arrays 'states' {s.shape} and 'actions' {a.shape} must share one (M, T) shape")
-
-    @property
-    def n(self) -> int:
-        """Number of trajectories M."""
-        return self.states.shape[0]
-
-    def checked(self, mdp: TabularMDP) -> "Demonstrations":
-        """This set, validated against ``mdp`` (states and actions in range)."""
-        s, a = validate_trajectories(mdp, self.states, self.actions)
-        return Demonstrations(states=s, actions=a)
-
-    def head(self, m: int) -> "Demonstrations":
-        """The first ``m`` trajectories."""
-        return Demonstrations(states=self.states[:m], actions=self.actions[:m])
+from distirl.envs.tabular_mdp import MDPError, TabularMDP
+from distirl.irl.exact_mdp import greedy_policy, value_iteration
+from distirl.types import TabularDemonstrations
 
 
 def boltzmann_policy(Q: np.ndarray, beta: float) -> np.ndarray:
@@ -50,8 +21,6 @@ def expert_policy(mdp: TabularMDP, r: np.ndarray, *, kind: str = "optimal", beta
     """Expert under reward ``r``: greedy optimal or Boltzmann-rational in the optimal Q."""
     _, Q = value_iteration(mdp, r)
     if kind == "optimal":
-        from distirl.irl.solve import greedy_policy
-
         return greedy_policy(Q)
     if kind == "boltzmann":
         return boltzmann_policy(Q, beta)
@@ -59,7 +28,7 @@ def expert_policy(mdp: TabularMDP, r: np.ndarray, *, kind: str = "optimal", beta
 
 
 def sample_trajectories(mdp: TabularMDP, pi: np.ndarray, n: int, length: int,
-                        rng: np.random.Generator) -> Demonstrations:
+                        rng: np.random.Generator) -> TabularDemonstrations:
     """Roll ``n`` trajectories of ``length`` steps from p0 under policy ``pi`` (vectorised over n)."""
     S, A = mdp.n_states, mdp.n_actions
     cum_pi = np.cumsum(pi, axis=1)
@@ -71,7 +40,7 @@ def sample_trajectories(mdp: TabularMDP, pi: np.ndarray, n: int, length: int,
         a = np.minimum((cum_pi[s] < rng.random(n)[:, None]).sum(axis=1), A - 1)
         states[:, t], actions[:, t] = s, a
         s = np.minimum((cum_P[s, a] < rng.random(n)[:, None]).sum(axis=1), S - 1)
-    return Demonstrations(states=states, actions=actions)
+    return TabularDemonstrations(states=states, actions=actions)
 
 
 def feature_counts(features: np.ndarray, states: np.ndarray, discount: float = 1.0) -> np.ndarray:
@@ -88,7 +57,7 @@ def empirical_svf(n_states: int, states: np.ndarray, discount: float = 1.0) -> n
     return np.bincount(states.ravel(), weights=w.ravel(), minlength=n_states) / states.shape[0]
 
 
-def empirical_sa_visitation(n_states: int, n_actions: int, demos: Demonstrations,
+def empirical_sa_visitation(n_states: int, n_actions: int, demos: TabularDemonstrations,
                             discount: float = 1.0) -> np.ndarray:
     """Mean over trajectories of ``sum_t discount^t [s_t = s, a_t = a]``, shape (S, A)."""
     T = demos.states.shape[1]

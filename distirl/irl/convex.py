@@ -1,4 +1,4 @@
-"""Convex-solver outcomes as values: a status, the solution if any, and the constraints tried."""
+"""cvxpy solves whose outcome is a value: a status, the solution if any, and the constraints tried."""
 from __future__ import annotations
 
 from dataclasses import dataclass
