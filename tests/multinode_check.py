@@ -26,7 +26,7 @@ try:
             versions.append(backend.train_step()["policy_version"])
             backend.broadcast()
         nodes = len([n for n in ray.nodes() if n["Alive"]])
-        print(json.dumps({"endpoint": backend.endpoint, "versions": versions, "nodes": nodes,
+        print(json.dumps({"endpoint": backend.endpoint.address, "versions": versions, "nodes": nodes,
                           "multi_node": backend.multi_node}))
     finally:
         backend.close()

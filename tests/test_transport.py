@@ -10,8 +10,9 @@ import zmq
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from distirl.transport.auth import Endpoint
 from distirl.transport.channel import (FrameDecoder, TrajectoryReceiver, TrajectorySender, TransportConfig,
-                                       fragment_message)
+                                       fragment_message, message_limit)
 from distirl.transport.wire import ALLOWED_DTYPES, Message, WireError, decode, encode
 from distirl.types import Fragment
 
@@ -162,7 +163,7 @@ def test_fragment_survives_the_socket_and_garbage_is_counted():
 
 
 def test_full_queue_blocks_the_sender_instead_of_growing():
-    cfg = TransportConfig(sndhwm=1, rcvhwm=1, send_timeout_ms=300)
+    cfg = TransportConfig(sndhwm=1, rcvhwm=2, send_timeout_ms=300)
     receiver = TrajectoryReceiver(config=cfg)
     sender = TrajectorySender(receiver.endpoint, cfg)
     big = make_fragment(t=64, m=16, obs_dim=256)  # ~2 MB: beyond what socket buffers absorb
@@ -180,3 +181,61 @@ def test_full_queue_blocks_the_sender_instead_of_growing():
     finally:
         sender.close()
         receiver.close()
+
+
+def _recv_within(receiver, seconds: float):
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        got = receiver.recv(100)
+        if got is not None:
+            return got
+    return None
+
+
+def test_curve_admits_the_run_key_and_refuses_and_counts_the_rest():
+    receiver = TrajectoryReceiver()                       # Curve is on by default
+    assert receiver.endpoint.curve and "curve" in str(receiver.endpoint)
+    assert receiver.endpoint.server_key.decode() not in repr(receiver.endpoint)    # no key in logs
+    honest = TrajectorySender(receiver.endpoint)
+    keyless = TrajectorySender(receiver.endpoint.address)                        # a foreign process
+    forged = TrajectorySender(Endpoint(receiver.endpoint.address, receiver.endpoint.server_key,
+                                       *zmq.curve_keypair()))                   # knows the server, not the client key
+    try:
+        for sender in (keyless, forged):
+            sender.send_frames(encode(fragment_message(make_fragment(seq=99))))
+        honest.send(make_fragment(seq=1))
+        got = _recv_within(receiver, 5)
+        assert got is not None and got.seq == 1
+        assert _recv_within(receiver, 1) is None                                  # nothing else got through
+        assert receiver.decoder.received == 1 and receiver.decoder.num_rejected == 0
+        assert receiver.refused >= 2                                              # both refused at the handshake
+    finally:
+        for sock in (keyless, forged):
+            sock._sock.close(linger=0)
+        honest.close()
+        receiver.close()
+
+
+def test_a_frame_over_the_limit_is_refused_before_it_is_buffered():
+    frag = make_fragment(t=16, m=4, obs_dim=64)
+    limit = message_limit(TransportConfig(), 20_000)
+    receiver = TrajectoryReceiver(max_bytes=limit)
+    sender = TrajectorySender(receiver.endpoint)
+    try:
+        assert sum(a.nbytes for a in frag.arrays().values()) < limit
+        big = np.zeros(limit, np.uint8)
+        sender.send_message(Message("fragment", 1, 0, 0, {"x": big}))           # ZeroMQ drops this peer
+        time.sleep(0.3)
+        sender.close()
+        sender = TrajectorySender(receiver.endpoint)
+        sender.send(frag)
+        got = _recv_within(receiver, 5)
+        assert got is not None and got.seq == frag.seq and receiver.decoder.received == 1
+    finally:
+        sender.close()
+        receiver.close()
+
+
+def test_message_limit_is_derived_from_the_expected_size_unless_configured():
+    assert message_limit(TransportConfig(), 1000) == 4 * 1000 + 64 * 1024
+    assert message_limit(TransportConfig(max_message_bytes=123), 1000) == 123

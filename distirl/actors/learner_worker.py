@@ -7,8 +7,10 @@ from typing import Any
 import numpy as np
 import ray
 
+from distirl.rl.admission import AdmissionGate, FragmentSpec, rejection_counters
 from distirl.rl.learner import Learner
-from distirl.transport.channel import TrajectoryReceiver, TransportConfig
+from distirl.transport.auth import Endpoint
+from distirl.transport.channel import TrajectoryReceiver, TransportConfig, message_limit
 
 
 def bind_host(multi_node: bool) -> str:
@@ -21,17 +23,30 @@ def bind_host(multi_node: bool) -> str:
 
 @ray.remote
 class LearnerWorker:
-    """The central learner: one PULL socket, the algorithm, the policy versions."""
+    """The central learner: one PULL socket (Curve, a message limit derived from the fragment), the admission
+    gate, the algorithm, the policy versions."""
 
-    def __init__(self, *, learner_kwargs: dict[str, Any], transport: TransportConfig, multi_node: bool) -> None:
+    def __init__(self, *, learner_kwargs: dict[str, Any], transport: TransportConfig, multi_node: bool,
+                 spec: FragmentSpec) -> None:
         self.learner = Learner(**learner_kwargs)
-        self.receiver = TrajectoryReceiver(bind_host(multi_node), transport)
+        self.receiver = TrajectoryReceiver(bind_host(multi_node), transport,
+                                           max_bytes=message_limit(transport, spec.expected_bytes()))
+        self.gate = AdmissionGate(spec)
         self.wait_s = 0.0
         self.update_s = 0.0
 
-    def endpoint(self) -> str:
-        """Address rollout workers connect to."""
+    def endpoint(self) -> Endpoint:
+        """Address and keys rollout workers connect with."""
         return self.receiver.endpoint
+
+    def _take(self, timeout_ms: int) -> bool:
+        """Receive one message and admit it if it passes both gates; False when nothing arrived."""
+        fragment = self.receiver.recv(timeout_ms)
+        if fragment is None:
+            return False
+        if self.gate.admit(fragment, self.learner.version):
+            self.learner.add(fragment)
+        return True
 
     def train_step(self, timeout_s: float = 30.0) -> dict[str, Any] | None:
         """Pull until a batch is ready, then update; None when ``timeout_s`` passed without one."""
@@ -42,9 +57,7 @@ class LearnerWorker:
             if left_ms == 0:
                 self.wait_s += time.perf_counter() - t0
                 return None
-            fragment = self.receiver.recv(min(left_ms, 200))
-            if fragment is not None:
-                self.learner.add(fragment)
+            self._take(min(left_ms, 200))
         t1 = time.perf_counter()
         metrics = self.learner.update()
         t2 = time.perf_counter()
@@ -56,8 +69,7 @@ class LearnerWorker:
     def drain(self, timeout_ms: int = 100) -> int:
         """Receive and admit whatever is queued (no update); returns fragments taken."""
         n = 0
-        while (fragment := self.receiver.recv(timeout_ms)) is not None:
-            self.learner.add(fragment)
+        while self._take(timeout_ms):
             n += 1
         return n
 
@@ -81,11 +93,15 @@ class LearnerWorker:
     def counters(self) -> dict[str, Any]:
         """Transport and staleness counters."""
         dec = self.receiver.decoder
-        out = {"dropped_messages": dec.num_rejected, "received_messages": dec.received,
+        out = {"received_messages": dec.received, "admitted_fragments": self.gate.admitted,
                "bytes_received": self.receiver.bytes_received, "dropped_stale": self.learner.dropped_stale,
                "env_steps": self.learner.env_steps, "learner_wait_s": self.wait_s, "learner_update_s": self.update_s}
-        out.update({f"rejected_{k}": v for k, v in dec.rejected.items()})
+        out.update(rejection_counters(dec.rejected, self.gate.rejected, self.receiver.refused))
         return out
+
+    def silent_actors(self, for_s: float) -> list[int]:
+        """Workers with nothing admitted in the last ``for_s`` seconds."""
+        return self.gate.silent_actors(for_s)
 
     def get_weights(self) -> tuple[int, dict[str, np.ndarray]]:
         """(version, weights) for a broadcast."""

@@ -12,6 +12,7 @@ from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError
 
 from distirl.actors.learner_worker import LearnerWorker
 from distirl.actors.rollout_worker import RolloutWorker
+from distirl.rl.admission import SEQ_STRIDE, FragmentSpec
 from distirl.transport.channel import TransportConfig
 
 log = logging.getLogger(__name__)
@@ -33,13 +34,13 @@ class RayBackend:
     """Owns the actors; restarts are Ray's (``max_restarts``), re-joining the stream is ours."""
 
     def __init__(self, *, learner_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
-                 transport: TransportConfig, max_restarts: int, worker_cpus: float, learner_cpus: float,
-                 step_timeout_s: float, address: str | None = None, fragments_per_version: int = 0,
-                 lookahead: int = 1) -> None:
+                 transport: TransportConfig, spec: FragmentSpec, max_restarts: int, worker_cpus: float,
+                 learner_cpus: float, step_timeout_s: float, stall_timeout_s: float = 300.0,
+                 address: str | None = None, fragments_per_version: int = 0, lookahead: int = 1) -> None:
         ensure_ray(address)
         self.multi_node = len([n for n in ray.nodes() if n.get("Alive")]) > 1
         self.learner = LearnerWorker.options(num_cpus=learner_cpus).remote(
-            learner_kwargs=learner_kwargs, transport=transport, multi_node=self.multi_node)
+            learner_kwargs=learner_kwargs, transport=transport, multi_node=self.multi_node, spec=spec)
         self.endpoint = ray.get(self.learner.endpoint.remote())
         if worker_cpus <= 0:
             worker_cpus = min(1.0, ray.cluster_resources().get("CPU", 1.0) / max(1, len(sampler_kwargs)))
@@ -55,6 +56,9 @@ class RayBackend:
         self.worker_restarts = [0] * len(self.workers)
         self.dead: set[int] = set()
         self.step_timeout_s = step_timeout_s
+        self.stall_timeout_s = stall_timeout_s
+        self.credit_grants = 0
+        self._admitted = 0
         self._weights = None
         self.broadcast()
         self.runs = {i: w.run.remote() for i, w in enumerate(self.workers)}
@@ -109,7 +113,7 @@ class RayBackend:
             self._bury(i)
             return
         self.workers[i].set_weights.remote(self._weights)
-        self.runs[i] = self.workers[i].run.remote()
+        self.runs[i] = self.workers[i].run.remote(seq_base=self.worker_restarts[i] * SEQ_STRIDE)
 
     def _bury(self, i: int) -> None:
         log.error("worker %d is gone for good; continuing without it", i)
@@ -144,14 +148,37 @@ class RayBackend:
             self.workers[i].set_share.remote(share)
 
     def train_step(self) -> dict[str, Any]:
-        """One learner update, checking worker health while waiting."""
+        """One learner update, checking worker health while waiting. When a wait admits nothing, every live
+        worker gets another share of credit (what rejected or stale data used up); no update for
+        ``stall_timeout_s`` is a RuntimeError naming the silent workers."""
+        started = time.monotonic()
         while True:
             self.check_workers()
             metrics = ray.get(self.learner.train_step.remote(self.step_timeout_s))
             if metrics is not None:
-                metrics["restarts"] = self.restarts
+                self._admitted = int(metrics["admitted_fragments"])
+                metrics.update(restarts=self.restarts, credit_grants=self.credit_grants)
                 return metrics
+            counters = ray.get(self.learner.counters.remote())
+            if int(counters["admitted_fragments"]) == self._admitted:
+                self.grant_credit()
+            self._admitted = int(counters["admitted_fragments"])
+            if time.monotonic() - started > self.stall_timeout_s:
+                silent = ray.get(self.learner.silent_actors.remote(self.stall_timeout_s))
+                rejected = {k: v for k, v in counters.items() if k.startswith(("rejected_", "refused_")) and v}
+                raise RuntimeError(f"no learner update for {self.stall_timeout_s:.0f} s (workers.stall_timeout_s): "
+                                   f"workers {silent} sent nothing admissible in that time; dead workers "
+                                   f"{sorted(self.dead)}; kept out so far: {rejected or 'nothing'}")
             log.debug("no batch within %.1f s; checking workers", self.step_timeout_s)
+
+    def grant_credit(self) -> None:
+        """Give every live worker one more share of a batch under the credit rule."""
+        if self.fragments_per_version <= 0:
+            return
+        self.credit_grants += 1
+        for i, w in enumerate(self.workers):
+            if i not in self.dead:
+                w.grant.remote()
 
     def evaluate(self, episodes: int | None = None) -> float:
         """Evaluation return of the current policy (on the learner)."""

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import os
 import threading
-import warnings
 import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -43,6 +43,7 @@ class RolloutWorker:
         self.fragments_per_version = fragments_per_version
         self.lookahead = lookahead
         self._first_version: int | None = None
+        self._grants = 0
         self.send_s = 0.0
         self.sample_s = 0.0
 
@@ -52,8 +53,10 @@ class RolloutWorker:
             self._pending = payload
         self._new_weights.set()
 
-    def run(self, max_fragments: int = -1) -> dict[str, Any]:
-        """Sample and send until ``stop`` (or ``max_fragments``); returns timing counters."""
+    def run(self, max_fragments: int = -1, seq_base: int = 0) -> dict[str, Any]:
+        """Sample and send until ``stop`` (or ``max_fragments``); returns timing counters. Sequence numbers
+        continue from ``seq_base`` (a restarted incarnation's start, above its predecessors')."""
+        self.sampler.seq = max(self.sampler.seq, seq_base)
         sent = 0
         while not self._stop.is_set() and (max_fragments < 0 or sent < max_fragments):
             with self._lock:
@@ -85,8 +88,13 @@ class RolloutWorker:
             return True
         if self._first_version is None:
             return False
-        versions = self.sampler.policy_version - self._first_version + 1 + self.lookahead
+        versions = self.sampler.policy_version - self._first_version + 1 + self.lookahead + self._grants
         return sent < self.fragments_per_version * versions
+
+    def grant(self) -> None:
+        """One more share of credit: the learner waited and admitted nothing (rejected or stale data used it)."""
+        self._grants += 1
+        self._new_weights.set()
 
     def set_share(self, fragments_per_version: int) -> None:
         """Change this worker's share of each batch (when other workers are gone)."""

@@ -3,15 +3,17 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+import gymnasium as gym
+
 from distirl.config import RunConfig
-from distirl.envs.make import EnvConfig
+from distirl.envs.make import EnvConfig, spaces_of
 from distirl.nets.policy import PolicyConfig
+from distirl.rl.admission import FragmentSpec
 from distirl.rl.learner import EvalConfig, LearnerConfig
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.rollout import RolloutConfig
@@ -34,7 +36,10 @@ class WorkersConfig:
     learner_cpus: float = 0.0
     """CPUs reserved for the learner (0 lets it share the machine)."""
     step_timeout_s: float = 2.0
-    """A learner update waits this long for data before the driver checks worker health again."""
+    """A learner update waits this long for data before the driver checks worker health again (and, when nothing
+    was admitted meanwhile, grants every worker another share of credit)."""
+    stall_timeout_s: float = 300.0
+    """No learner update for this long is an error that names the silent workers (never a silent hang)."""
     fail_worker: int = -1
     """Fault injection: index of a worker whose sampler raises at ``fail_at_step`` (tests)."""
     fail_at_step: int = -1
@@ -43,6 +48,9 @@ class WorkersConfig:
     def __post_init__(self) -> None:
         if self.num_workers < 1:
             raise ValueError(f"workers.num_workers must be >= 1, got {self.num_workers}")
+        if self.step_timeout_s <= 0 or self.stall_timeout_s <= self.step_timeout_s:
+            raise ValueError(f"workers.step_timeout_s ({self.step_timeout_s}) must be > 0 and below "
+                             f"workers.stall_timeout_s ({self.stall_timeout_s})")
 
 
 @dataclass(frozen=True)
@@ -97,6 +105,15 @@ def backend_kwargs(cfg: RLJobConfig, num_workers: int,
     return learner_kwargs, sampler_kwargs
 
 
+def fragment_spec(cfg: RLJobConfig, num_workers: int) -> FragmentSpec:
+    """What the learner admits from ``num_workers`` workers: the env's spaces and the configured fragment."""
+    obs_space, act_space = spaces_of(cfg.env)
+    discrete = isinstance(act_space, gym.spaces.Discrete)
+    return FragmentSpec(obs_shape=tuple(obs_space.shape), action_shape=() if discrete else tuple(act_space.shape),
+                        num_actions=int(act_space.n) if discrete else 0, num_envs=cfg.env.num_envs,
+                        fragment_length=cfg.rollout.fragment_length, num_actors=num_workers)
+
+
 def fragments_per_version(cfg: RLJobConfig, num_workers: int) -> int:
     """Each worker's share of one train batch, in fragments (0 when throttling is off)."""
     if not cfg.rollout.throttle:
@@ -109,17 +126,18 @@ def make_backend(cfg: RLJobConfig, *, num_workers: int, serial: bool, address: s
                  learner_extra: dict[str, Any] | None = None) -> Backend:
     """The serial backend, or the Ray backend on a local or joined cluster."""
     learner_kwargs, sampler_kwargs = backend_kwargs(cfg, num_workers, learner_extra)
+    spec = fragment_spec(cfg, num_workers)
+    w = cfg.workers
     if serial:
         from distirl.actors.serial import SerialBackend
 
-        return SerialBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs,
-                             max_message_bytes=cfg.transport.max_message_bytes)
+        return SerialBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs, spec=spec,
+                             transport=cfg.transport, stall_timeout_s=w.stall_timeout_s)
     from distirl.actors.ray_backend import RayBackend
 
-    w = cfg.workers
     return RayBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs, transport=cfg.transport,
-                      max_restarts=w.max_restarts, worker_cpus=w.worker_cpus, learner_cpus=w.learner_cpus,
-                      step_timeout_s=w.step_timeout_s, address=address,
+                      spec=spec, max_restarts=w.max_restarts, worker_cpus=w.worker_cpus, learner_cpus=w.learner_cpus,
+                      step_timeout_s=w.step_timeout_s, stall_timeout_s=w.stall_timeout_s, address=address,
                       fragments_per_version=fragments_per_version(cfg, num_workers),
                       lookahead=cfg.learner.max_policy_lag)
 

@@ -8,14 +8,15 @@ import ray
 from distirl.actors.learner_worker import LearnerWorker
 from distirl.actors.ray_backend import ensure_ray
 from distirl.actors.rollout_worker import RolloutWorker
-from distirl.actors.runner import backend_kwargs
+from distirl.actors.runner import backend_kwargs, fragment_spec
 
 
 def system_sampling(cfg: Any, workers: int, seconds: float) -> dict[str, float]:
     """Sampling-only run: N Ray rollout workers (unthrottled) PUSH to a learner that only receives."""
     ensure_ray(None)
     learner_kwargs, sampler_kwargs = backend_kwargs(cfg, workers)
-    learner = LearnerWorker.remote(learner_kwargs=learner_kwargs, transport=cfg.transport, multi_node=False)
+    learner = LearnerWorker.remote(learner_kwargs=learner_kwargs, transport=cfg.transport, multi_node=False,
+                                   spec=fragment_spec(cfg, workers))
     endpoint = ray.get(learner.endpoint.remote())
     actors = [RolloutWorker.options(num_cpus=min(1.0, 2 / workers)).remote(
         transport=cfg.transport, endpoint=endpoint, fragments_per_version=0, **kw) for kw in sampler_kwargs]

@@ -2,32 +2,41 @@
 from __future__ import annotations
 
 import logging
+import time
 from typing import Any
 
+from distirl.rl.admission import AdmissionGate, FragmentSpec, rejection_counters
 from distirl.rl.learner import Learner
 from distirl.rl.rollout import Sampler
-from distirl.transport.channel import FrameDecoder, fragment_message
+from distirl.transport.channel import FrameDecoder, TransportConfig, fragment_message, message_limit
 from distirl.transport.wire import encode
 
 log = logging.getLogger(__name__)
 
 
 class SerialBackend:
-    """Round-robin samplers feeding one learner through encode -> decode, like the Ray path."""
+    """Round-robin samplers feeding one learner through encode -> decode -> admission, like the Ray path."""
 
-    def __init__(self, *, learner_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
-                 max_message_bytes: int) -> None:
+    def __init__(self, *, learner_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]], spec: FragmentSpec,
+                 transport: TransportConfig = TransportConfig(), stall_timeout_s: float = 300.0) -> None:
         self.learner = Learner(**learner_kwargs)
         self._sampler_kwargs = sampler_kwargs
         self.samplers = [Sampler(**kw) for kw in sampler_kwargs]
-        self.decoder = FrameDecoder(max_message_bytes)
+        self.decoder = FrameDecoder(message_limit(transport, spec.expected_bytes()))
+        self.gate = AdmissionGate(spec)
+        self.stall_timeout_s = stall_timeout_s
         self.restarts = 0
         self._next = 0
         self.broadcast()
 
     def train_step(self) -> dict[str, Any]:
-        """Sample until a batch is ready, then update."""
+        """Sample until a batch is ready, then update; a RuntimeError when nothing is admitted for
+        ``stall_timeout_s``."""
+        deadline = time.monotonic() + self.stall_timeout_s
         while not self.learner.ready():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"no fragment admitted for {self.stall_timeout_s:.0f} s: rejected "
+                                   f"{dict(self.decoder.rejected)} at the wire, {dict(self.gate.rejected)} at admission")
             i = self._next
             self._next = (i + 1) % len(self.samplers)
             try:
@@ -40,10 +49,11 @@ class SerialBackend:
                 self.restarts += 1
                 continue
             received = self.decoder.accept(encode(fragment_message(fragment)))
-            if received is not None:
+            if received is not None and self.gate.admit(received, self.learner.version):
                 self.learner.add(received)
+                deadline = time.monotonic() + self.stall_timeout_s
         metrics = self.learner.update()
-        metrics.update(dropped_messages=self.decoder.num_rejected, restarts=self.restarts)
+        metrics.update(rejection_counters(self.decoder.rejected, self.gate.rejected), restarts=self.restarts)
         return metrics
 
     def broadcast(self) -> None:

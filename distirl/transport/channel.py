@@ -2,7 +2,10 @@
 PULLs them.
 
 High-water marks bound the queue on both ends, so a slow learner makes senders block instead of
-growing memory. Malformed messages are rejected, counted by reason, and logged once per reason.
+growing memory. With ``transport.curve`` (the default) the stream is CurveZMQ-encrypted and only senders holding
+the receiver's per-run keys get through (:mod:`distirl.transport.auth`); refused handshakes are counted.
+ZeroMQ disconnects a peer whose frame exceeds the message limit before buffering it; malformed messages are
+rejected, counted by reason, and logged once per reason.
 """
 from __future__ import annotations
 
@@ -13,7 +16,8 @@ from typing import Any, Callable
 
 import zmq
 
-from distirl.transport.wire import DEFAULT_MAX_BYTES, Message, WireError, decode, encode
+from distirl.transport.auth import CurveServer, Endpoint, curve_client
+from distirl.transport.wire import DEFAULT_MAX_BYTES, MAX_HEADER_BYTES, Message, WireError, decode, encode
 from distirl.types import Fragment
 
 log = logging.getLogger(__name__)
@@ -26,16 +30,32 @@ class TransportConfig:
     sndhwm: int = 4
     """Messages a sender may queue before ``send`` blocks."""
     rcvhwm: int = 8
-    """Messages the learner's socket buffers before senders are pushed back."""
-    max_message_bytes: int = DEFAULT_MAX_BYTES
-    """Largest accepted message; larger ones are rejected and counted."""
+    """Messages the learner's socket buffers before senders are pushed back (>= 2: with Curve, libzmq 4.3's
+    receiver stalls mid-message at 1)."""
+    max_message_bytes: int = 0
+    """Largest accepted message; 0: derived by the receiver's owner from what it expects (a small multiple of one
+    fragment's bytes, :func:`message_limit`). Larger ones are refused (the peer is disconnected) or rejected."""
     send_timeout_ms: int = 60_000
     """A send blocked longer than this raises (the learner is gone)."""
+    curve: bool = True
+    """CurveZMQ encryption and authentication with per-run keys; off only for plain-TCP experiments."""
 
     def __post_init__(self) -> None:
-        for name in ("sndhwm", "rcvhwm", "max_message_bytes", "send_timeout_ms"):
+        for name in ("sndhwm", "rcvhwm", "send_timeout_ms"):
             if getattr(self, name) < 1:
                 raise ValueError(f"transport.{name} must be >= 1, got {getattr(self, name)}")
+        if self.rcvhwm < 2:
+            raise ValueError(f"transport.rcvhwm must be >= 2 (libzmq's Curve receiver stalls at 1), got {self.rcvhwm}")
+        if self.max_message_bytes < 0:
+            raise ValueError(f"transport.max_message_bytes must be >= 0, got {self.max_message_bytes}")
+
+
+def message_limit(config: TransportConfig, expected_bytes: int, factor: int = 4) -> int:
+    """The message size limit: ``transport.max_message_bytes`` if set, else ``factor`` times the bytes of the
+    largest message the receiver expects plus a header's worth."""
+    if config.max_message_bytes:
+        return config.max_message_bytes
+    return factor * int(expected_bytes) + MAX_HEADER_BYTES
 
 
 def fragment_message(fragment: Fragment) -> Message:
@@ -56,15 +76,18 @@ def message_fragment(message: Message) -> Fragment:
 
 
 class TrajectorySender:
-    """PUSH socket of one rollout worker, connected to the learner's endpoint."""
+    """PUSH socket of one rollout worker, connected to the learner's endpoint (a plain address string connects
+    without Curve: a receiver with Curve refuses it)."""
 
-    def __init__(self, endpoint: str, config: TransportConfig = TransportConfig()) -> None:
+    def __init__(self, endpoint: Endpoint | str, config: TransportConfig = TransportConfig()) -> None:
+        endpoint = Endpoint(endpoint) if isinstance(endpoint, str) else endpoint
         self._ctx = zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.PUSH)
         self._sock.setsockopt(zmq.SNDHWM, config.sndhwm)
         self._sock.setsockopt(zmq.SNDTIMEO, config.send_timeout_ms)
         self._sock.setsockopt(zmq.LINGER, 2000)
-        self._sock.connect(endpoint)
+        curve_client(self._sock, endpoint)
+        self._sock.connect(endpoint.address)
         self.endpoint = endpoint
 
     def send(self, fragment: Fragment) -> int:
@@ -116,18 +139,26 @@ class FrameDecoder:
 
 
 class TrajectoryReceiver:
-    """PULL socket of the learner; binds a free port and decodes what arrives (fragments, or ``parse``'s type)."""
+    """PULL socket of the learner; binds a free port and decodes what arrives (fragments, or ``parse``'s type).
+
+    ``max_bytes`` limits a message (default: ``transport.max_message_bytes``, else the wire format's ceiling);
+    ZeroMQ drops a peer whose frame is larger before buffering it. With ``config.curve`` the socket has its own
+    context and ZAP handler, and :attr:`endpoint` carries the keys senders need."""
 
     def __init__(self, host: str = "127.0.0.1", config: TransportConfig = TransportConfig(),
-                 parse: Callable[[Message], Any] = message_fragment) -> None:
-        self._ctx = zmq.Context.instance()
+                 parse: Callable[[Message], Any] = message_fragment, max_bytes: int | None = None) -> None:
+        max_bytes = max_bytes or config.max_message_bytes or DEFAULT_MAX_BYTES
+        self._ctx = zmq.Context() if config.curve else zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.PULL)
         self._sock.setsockopt(zmq.RCVHWM, config.rcvhwm)
         self._sock.setsockopt(zmq.LINGER, 0)
-        self._sock.setsockopt(zmq.MAXMSGSIZE, config.max_message_bytes)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, max_bytes)
+        self.curve = CurveServer(self._ctx, self._sock) if config.curve else None
         port = self._sock.bind_to_random_port(f"tcp://{host}")
-        self.endpoint = f"tcp://{host}:{port}"
-        self.decoder = FrameDecoder(config.max_message_bytes, parse)
+        address = f"tcp://{host}:{port}"
+        self.endpoint = self.curve.endpoint(address) if self.curve else Endpoint(address)
+        self.max_bytes = max_bytes
+        self.decoder = FrameDecoder(max_bytes, parse)
         self.bytes_received = 0
 
     def poll(self, timeout_ms: int) -> bool:
@@ -142,6 +173,15 @@ class TrajectoryReceiver:
         self.bytes_received += sum(len(f.buffer) for f in frames)
         return self.decoder.accept(frames)
 
+    @property
+    def refused(self) -> int:
+        """Handshakes refused (senders without this run's keys); 0 without Curve."""
+        return self.curve.refused if self.curve else 0
+
     def close(self) -> None:
-        """Close the socket."""
+        """Close the socket (and the Curve handler and context it owns)."""
+        if self.curve:
+            self.curve.close()
         self._sock.close()
+        if self.curve:
+            self._ctx.term()

@@ -1,0 +1,139 @@
+"""The learner's admission gate: a decoded fragment (syntax checked by the transport) is checked for meaning
+against what the learner knows before it reaches a normaliser, a reward learner or an update.
+
+Checks: widths and dtypes against the environment's spaces, the configured fragment shape, finite values
+everywhere, discrete actions in range, a ``policy_version`` not ahead of the learner's, a known actor id, and
+strictly increasing sequence numbers per actor (replays and duplicates are dropped). Each rejection is counted
+by reason; nothing raises.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from distirl.types import Fragment
+
+log = logging.getLogger(__name__)
+
+SEQ_STRIDE = 1 << 32
+"""Sequence numbers of a worker's k-th incarnation start at ``k * SEQ_STRIDE``, so a restarted worker's new
+fragments stay above anything its earlier incarnation sent."""
+
+
+class RejectedFragment(ValueError):
+    """A fragment that is well-formed but not admissible; ``reason`` is a short countable label."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class FragmentSpec:
+    """What an admissible fragment looks like for one learner."""
+
+    obs_shape: tuple[int, ...]
+    """Per-step observation shape (the observation space's)."""
+    action_shape: tuple[int, ...]
+    """Per-step action shape: ``(act_dim,)`` for Box, ``()`` for Discrete."""
+    num_actions: int
+    """Discrete actions: their count; 0 for Box spaces."""
+    num_envs: int
+    """M, environments per worker."""
+    fragment_length: int
+    """T, steps per fragment."""
+    num_actors: int
+    """Actor ids 0 .. num_actors - 1 are known."""
+
+    def __post_init__(self) -> None:
+        if min(self.num_envs, self.fragment_length, self.num_actors) < 1:
+            raise ValueError(f"FragmentSpec: num_envs {self.num_envs}, fragment_length {self.fragment_length} and "
+                             f"num_actors {self.num_actors} must be >= 1")
+
+    def expected_bytes(self) -> int:
+        """Bytes of one admissible fragment's arrays (the episode arrays at one episode per env step at most)."""
+        t, m = self.fragment_length, self.num_envs
+        obs = int(np.prod(self.obs_shape)) * 4
+        act = 8 if self.num_actions else int(np.prod(self.action_shape)) * 4
+        return t * m * (2 * obs + act + 4 + 2 + 4 + 4) + t * m * (4 + 8)
+
+
+def check_fragment(f: Fragment, spec: FragmentSpec, learner_version: int, last_seq: int | None) -> None:
+    """Raise :class:`RejectedFragment` unless ``f`` is admissible for ``spec`` at ``learner_version``, given the
+    last admitted sequence number of its actor."""
+    if not 0 <= f.actor_id < spec.num_actors:
+        raise RejectedFragment("unknown_actor", f"actor id {f.actor_id}, known 0..{spec.num_actors - 1}")
+    if f.policy_version > learner_version:
+        raise RejectedFragment("future_version", f"policy version {f.policy_version} is ahead of the learner's "
+                                                 f"{learner_version}")
+    if last_seq is not None and f.seq <= last_seq:
+        raise RejectedFragment("replayed_seq", f"actor {f.actor_id}: seq {f.seq} after {last_seq}")
+    want = (spec.fragment_length, spec.num_envs)
+    if f.rewards.shape != want:
+        raise RejectedFragment("bad_shape", f"fragment of {f.rewards.shape} steps x envs, configured {want}")
+    if f.obs.shape[2:] != spec.obs_shape:
+        raise RejectedFragment("bad_shape", f"observations of shape {f.obs.shape[2:]}, the space's {spec.obs_shape}")
+    discrete = f.actions.dtype == np.int64
+    if discrete != bool(spec.num_actions) or f.actions.shape[2:] != spec.action_shape:
+        raise RejectedFragment("bad_action", f"actions {f.actions.dtype}{f.actions.shape[2:]}, the space's "
+                                             f"{'int64' if spec.num_actions else 'float32'}{spec.action_shape}")
+    if discrete and f.actions.size and (f.actions.min() < 0 or f.actions.max() >= spec.num_actions):
+        raise RejectedFragment("bad_action", f"discrete actions outside 0..{spec.num_actions - 1}")
+    for name in ("obs", "next_obs", "rewards", "log_probs", "values", "episode_returns") + (
+            () if discrete else ("actions",)):
+        if not np.isfinite(getattr(f, name)).all():
+            raise RejectedFragment("not_finite", f"field '{name}' holds NaN or inf")
+    if f.episode_lengths.size and (f.episode_lengths.min() < 1 or f.episode_lengths.size > f.num_steps):
+        raise RejectedFragment("bad_episodes", f"{f.episode_lengths.size} episode lengths, smallest "
+                                               f"{f.episode_lengths.min()}")
+
+
+class AdmissionGate:
+    """Applies :func:`check_fragment` to every fragment, keeps each actor's last sequence number and when it was
+    last heard from, and counts rejections by reason (logging the first of each reason)."""
+
+    def __init__(self, spec: FragmentSpec) -> None:
+        self.spec = spec
+        self.last_seq: dict[int, int] = {}
+        self.last_seen: dict[int, float] = {}
+        self.rejected: Counter[str] = Counter()
+        self.admitted = 0
+
+    def admit(self, fragment: Fragment, learner_version: int) -> bool:
+        """True when ``fragment`` may train the learner now; otherwise it is counted and dropped."""
+        try:
+            check_fragment(fragment, self.spec, learner_version, self.last_seq.get(fragment.actor_id))
+        except RejectedFragment as exc:
+            if self.rejected[exc.reason] == 0:
+                log.warning("rejected a fragment (%s); further ones are only counted", exc)
+            self.rejected[exc.reason] += 1
+            return False
+        self.last_seq[fragment.actor_id] = fragment.seq
+        self.last_seen[fragment.actor_id] = time.monotonic()
+        self.admitted += 1
+        return True
+
+    def silent_actors(self, for_s: float) -> list[int]:
+        """Known actors with nothing admitted in the last ``for_s`` seconds (or ever)."""
+        now = time.monotonic()
+        return [i for i in range(self.spec.num_actors) if now - self.last_seen.get(i, -np.inf) > for_s]
+
+    @property
+    def num_rejected(self) -> int:
+        """Fragments rejected so far, all reasons together."""
+        return sum(self.rejected.values())
+
+
+def rejection_counters(wire: Mapping[str, int], admission: Mapping[str, int], refused: int = 0) -> dict[str, int]:
+    """Metrics of what was kept out: ``dropped_messages`` (wire and admission together), one
+    ``rejected_<reason>`` per reason, and ``refused_handshakes`` (peers without the run's keys)."""
+    out = {"dropped_messages": int(sum(wire.values()) + sum(admission.values())), "refused_handshakes": int(refused)}
+    for counts in (wire, admission):
+        for reason, n in counts.items():
+            out[f"rejected_{reason}"] = out.get(f"rejected_{reason}", 0) + int(n)
+    return out
