@@ -7,6 +7,8 @@ sampler stepping M copies with batched inference: the per-core limit);
 only receives;
 (c) encode + send + receive + decode seconds per step, as a fraction of sampling time per step;
 (d) PPO end to end (sampling and updates) at the peers' settings.
+(c), the 2-worker sampling run and (d) are measured with the queue's trust checks as shipped (CurveZMQ, the
+admission gate) and, in the same repeat, with Curve off (``*_plain``), for the cost of encryption.
 The last line printed is one JSON object with every figure.
 """
 from __future__ import annotations
@@ -15,6 +17,7 @@ import argparse
 import json
 import statistics
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -24,7 +27,7 @@ from distirl.jobs.training import resolve_config
 from distirl.envs.make import EnvConfig, make_env
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.rollout import RolloutConfig, Sampler
-from distirl.transport.channel import TrajectoryReceiver, TrajectorySender
+from distirl.transport.channel import TrajectoryReceiver, TrajectorySender, TransportConfig
 
 CONFIG = "configs/bench_hopper_ppo.yaml"
 
@@ -56,13 +59,13 @@ def sampler_loop(env: EnvConfig, rollout: RolloutConfig, seconds: float) -> floa
     return n / (time.perf_counter() - t0)
 
 
-def transport_cost(env: EnvConfig, rollout: RolloutConfig, repeats: int = 200) -> float:
+def transport_cost(env: EnvConfig, rollout: RolloutConfig, transport: TransportConfig, repeats: int = 200) -> float:
     """Seconds per env step to encode, send, receive and decode one fragment over loopback TCP."""
     s = Sampler(env=env, policy=PolicyConfig(), rollout=rollout, actor_id=0, seed=0)
     fragment = s.sample()
     s.close()
-    rx = TrajectoryReceiver()
-    tx = TrajectorySender(rx.endpoint)
+    rx = TrajectoryReceiver(config=transport)
+    tx = TrajectorySender(rx.endpoint, transport)
     try:
         t0 = time.perf_counter()
         for _ in range(repeats):
@@ -110,24 +113,32 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--skip-ppo", action="store_true")
     args = p.parse_args(argv)
     _, cfg = resolve_config(CONFIG)
+    plain = replace(cfg, transport=replace(cfg.transport, curve=False))
     runs: dict[str, list[float]] = {k: [] for k in (
         "plain_loop", "sampler_1proc", "workers_1", "workers_2", "transport_fraction",
-        "wire_s_per_step", "send_fraction_w2", "learner_busy_w2", "ppo_workers_2")}
+        "wire_s_per_step", "send_fraction_w2", "learner_busy_w2", "ppo_workers_2",
+        "wire_s_per_step_plain", "workers_2_plain", "transport_fraction_plain", "ppo_workers_2_plain")}
     for _ in range(args.repeats):
         runs["plain_loop"].append(plain_loop(cfg.env.id, args.seconds))
         runs["sampler_1proc"].append(sampler_loop(cfg.env, cfg.rollout, args.seconds))
-        wire = transport_cost(cfg.env, cfg.rollout)
-        runs["wire_s_per_step"].append(wire)
-        for w in (1, 2):
-            r = system_sampling(cfg, w, args.seconds)
-            runs[f"workers_{w}"].append(r["steps_per_s"])
-            if w == 2:
-                runs["send_fraction_w2"].append(r["send_fraction"])
-                runs["learner_busy_w2"].append(r["learner_busy_fraction"])
-                runs["transport_fraction"].append(wire / r["sample_s_per_step"])
-        if not args.skip_ppo:
-            runs["ppo_workers_2"].append(ppo_end_to_end(cfg, 2, args.ppo_steps))
+        for c, tag in ((cfg, ""), (plain, "_plain")):
+            wire = transport_cost(c.env, c.rollout, c.transport)
+            runs[f"wire_s_per_step{tag}"].append(wire)
+            for w in (1, 2) if not tag else (2,):
+                r = system_sampling(c, w, args.seconds)
+                runs[f"workers_{w}{tag}"].append(r["steps_per_s"])
+                if w == 2:
+                    runs[f"transport_fraction{tag}"].append(wire / r["sample_s_per_step"])
+                    if not tag:
+                        runs["send_fraction_w2"].append(r["send_fraction"])
+                        runs["learner_busy_w2"].append(r["learner_busy_fraction"])
+            if not args.skip_ppo:
+                runs[f"ppo_workers_2{tag}"].append(ppo_end_to_end(c, 2, args.ppo_steps))
     out: dict[str, Any] = {k: median(v) for k, v in runs.items() if v}
+    out["ratio_workers2_curve_vs_plain"] = median([a / b for a, b in zip(runs["workers_2"], runs["workers_2_plain"])])
+    if not args.skip_ppo:
+        out["ratio_ppo_curve_vs_plain"] = median([a / b for a, b in zip(runs["ppo_workers_2"],
+                                                                        runs["ppo_workers_2_plain"])])
     out["ratio_workers2_vs_sampler_1proc"] = median(
         [b / a for a, b in zip(runs["sampler_1proc"], runs["workers_2"])])
     out["ratio_workers2_vs_plain_loop"] = median([b / a for a, b in zip(runs["plain_loop"], runs["workers_2"])])
