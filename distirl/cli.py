@@ -14,6 +14,7 @@ from typing import Any, Sequence
 from distirl.config import DEFAULT_CONFIG, REPO_ROOT, ConfigError
 from distirl.jobs import JobContext
 from distirl.jobs.training import run_training, sweep
+from distirl.lifecycle import Interrupted
 
 
 def positive_int(text: str) -> int:
@@ -92,5 +93,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:
+        print(f"{exc}: stopped the workers, wrote the last checkpoint and summary.json", file=sys.stderr)
+        return exc.exit_code
     print(path)
     return 0

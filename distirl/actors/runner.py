@@ -12,6 +12,7 @@ import gymnasium as gym
 
 from distirl.config import RunConfig
 from distirl.envs.make import EnvConfig, spaces_of
+from distirl.lifecycle import Interrupted, raise_on_signals, write_atomic
 from distirl.nets.policy import PolicyConfig
 from distirl.rl.admission import FragmentSpec
 from distirl.rl.learner import EvalConfig, LearnerConfig
@@ -164,7 +165,10 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
           progress: bool = True) -> dict[str, Any]:
     """Run updates until the step budget, the wall limit or the target return; return summary keys.
 
-    ``checkpoints/last.pt`` holds the latest state, ``checkpoints/best.pt`` the state at the best evaluation."""
+    ``checkpoints/last.pt`` holds the latest state, ``checkpoints/best.pt`` the state at the best evaluation (both
+    written atomically). On SIGINT / SIGTERM a last checkpoint is written and :class:`Interrupted` carries the
+    summary so far."""
+    raise_on_signals()          # again: joining Ray may have replaced the handlers
     run = cfg.run
     ckpt = folder.checkpoints / "last.pt"
     if resume is not None:
@@ -182,7 +186,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
         nonlocal best, best_at
         if value > best:
             best, best_at = value, (env_steps, version)
-            (folder.checkpoints / "best.pt").write_bytes(backend.state())
+            write_atomic(folder.checkpoints / "best.pt", backend.state())
 
     try:
         while env_steps < run.total_env_steps:
@@ -203,7 +207,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
                 bar.set_postfix(sps=f"{metrics['env_steps_per_s']:.0f}", eval=f"{last_eval:.1f}",
                                 v=metrics["policy_version"])
             if updates % run.checkpoint_every == 0:
-                ckpt.write_bytes(backend.state())
+                write_atomic(ckpt, backend.state())
             if last_eval >= cfg.eval.target_return:
                 log.info("target return %.1f reached at %d steps", cfg.eval.target_return, env_steps)
                 break
@@ -212,7 +216,13 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
                 break
         wall = time.perf_counter() - start
         final_eval = backend.evaluate()
-        ckpt.write_bytes(backend.state())
+        write_atomic(ckpt, backend.state())
+    except Interrupted as exc:
+        write_atomic(ckpt, backend.state())
+        wall = time.perf_counter() - start
+        exc.summary = _summary(cfg, backend, metrics, eval_return=last_eval, best=best, best_at=best_at,
+                               env_steps=env_steps, env_steps0=env_steps0, wall=wall, updates=updates)
+        raise
     finally:
         if bar is not None:
             bar.close()
@@ -220,8 +230,17 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     folder.log(env_steps, {"env_steps": env_steps, "eval_return": final_eval,
                            "policy_version": metrics.get("policy_version", 0)})
     folder.plot("eval_return", x="step", title=f"{cfg.job} on {cfg.env.id}")
+    return _summary(cfg, backend, metrics, eval_return=final_eval, best=best, best_at=best_at, env_steps=env_steps,
+                    env_steps0=env_steps0, wall=wall, updates=updates)
+
+
+def _summary(cfg: RLJobConfig, backend: Backend, metrics: dict[str, Any], *, eval_return: float, best: float,
+             best_at: tuple[int, int], env_steps: int, env_steps0: int, wall: float, updates: int) -> dict[str, Any]:
+    """The summary keys of an RL run from the driver loop's state."""
+    kept_out = {k: int(v) for k, v in metrics.items() if k.startswith(("rejected_", "refused_"))}
     return {
-        "eval_return": final_eval,
+        **kept_out,
+        "eval_return": eval_return,
         "best_eval_return": best,
         "best_eval_env_steps": best_at[0],
         "best_eval_policy_version": best_at[1],
@@ -234,6 +253,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
         "policy_version": int(metrics.get("policy_version", 0)),
         "updates": updates,
         "env_id": cfg.env.id,
+        "credit_grants": int(metrics.get("credit_grants", 0)),
     }
 
 

@@ -7,6 +7,7 @@ from typing import Any, Sequence
 
 from distirl.config import DEFAULT_CONFIG, ConfigError, RunConfig, apply_overrides, build, load_yaml, to_dict
 from distirl.jobs import JobContext, get_job
+from distirl.lifecycle import interruptible
 
 
 def resolve_config(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Any, Any]:
@@ -24,7 +25,8 @@ def run_training(config: str | Path | None = None, overrides: Sequence[str] = ()
                  ctx: JobContext = JobContext()) -> Path:
     """Train one job: ``config`` (default: :data:`~distirl.config.DEFAULT_CONFIG`) with ``overrides``, into a new
     run folder under ``out`` (default: the config's ``run.out``), or continue ``ctx.resume``'s folder from its
-    config. Returns the run folder."""
+    config. Returns the run folder. ``summary.json`` says how the run ended (``status``: completed, failed, or
+    interrupted by SIGINT / SIGTERM, which then raise :class:`~distirl.lifecycle.Interrupted`)."""
     from distirl.runs import RunFolder
 
     overrides = list(overrides)
@@ -43,10 +45,12 @@ def run_training(config: str | Path | None = None, overrides: Sequence[str] = ()
     folder = RunFolder(ctx.resume) if ctx.resume is not None else RunFolder.create(run_cfg.out, run_cfg.name, cfg.job)
     folder.write_config(to_dict(cfg))
     try:
-        summary = job.run(cfg, folder, ctx)
+        with interruptible():
+            summary = job.run(cfg, folder, ctx)
     except BaseException as exc:
         status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
-        folder.write_summary({"error": f"{type(exc).__name__}: {exc}"[:2000]}, status=status)
+        partial = dict(getattr(exc, "summary", {}))
+        folder.write_summary(partial | {"error": f"{type(exc).__name__}: {exc}"[:2000]}, status=status)
         raise
     else:
         folder.write_summary(summary)
