@@ -189,6 +189,7 @@ def test_bad_input_fails_before_any_actor_starts(tmp_path, capsys, monkeypatch, 
     assert rc == 2
     err = capsys.readouterr().err
     assert needle in err and ("imitation" in err or "checkpoint" in err)
+    assert not (tmp_path / "gail-invertedpendulum").exists()          # no half-made run folder left behind
 
 
 def test_minari_export_import_round_trip(tmp_path, monkeypatch):

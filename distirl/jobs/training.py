@@ -2,6 +2,7 @@
 write its summary. The command line, sweeps and benchmark scripts call these with plain values."""
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -47,6 +48,11 @@ def run_training(config: str | Path | None = None, overrides: Sequence[str] = ()
     try:
         with interruptible():
             summary = job.run(cfg, folder, ctx)
+    except ConfigError:
+        folder.close()
+        if ctx.resume is None and not folder.rows:      # an input error found before anything ran: no half-made folder
+            shutil.rmtree(folder.path, ignore_errors=True)
+        raise
     except BaseException as exc:
         status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
         partial = dict(getattr(exc, "summary", {}))
