@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 PYTHON ?= python3
 export RAY_USAGE_STATS_ENABLED := 0
 
-.PHONY: install run test test-fast bench bench-peers clean
+.PHONY: install run test test-fast lint bench bench-peers clean
 
 $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,7 +21,10 @@ test: install
 	$(PY) -m pytest -x -q
 
 test-fast: install
-	$(PY) -m pytest -x -q -m "not slow"
+	$(PY) -m pytest -x -q -m "not slow and not ray"
+
+lint: install
+	$(PY) -m ruff check .
 
 bench: install
 	$(PY) -m bench.throughput

@@ -15,7 +15,7 @@ import json
 import platform
 import statistics
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -130,7 +130,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--baseline-episodes", type=int, default=20_000)
     a = p.parse_args(argv)
     out = run(a.runs, a.episodes, a.baseline_episodes)
-    print(f"report loop {out['baseline_report_dict_loop']:.0f} ep/s, vectorised {out['vectorised_same_hyperparameters']:.0f}"
+    print(f"report loop {out['baseline_report_dict_loop']:.0f} ep/s, "
+          f"vectorised {out['vectorised_same_hyperparameters']:.0f}"
           f" ep/s: {out['ratio']:.1f}x")
     print(json.dumps(out))
     return out

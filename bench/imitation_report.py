@@ -33,7 +33,8 @@ def run_figures(folder: Path) -> dict[str, Any]:
     scores = [(s, normalized_score(e, rand, expert), w) for s, e, w in evals]
     first = next(((s, w) for s, sc, w in scores if sc >= 0.9), (None, None))
     last_steps = [sc for s, sc, _ in scores if s >= scores[-1][0] * 0.8] if scores else []
-    return {"folder": str(folder), "job": cfg["job"], "algorithm": cfg["learner"]["algorithm"], "seed": cfg["run"]["seed"],
+    return {"folder": str(folder), "job": cfg["job"], "algorithm": cfg["learner"]["algorithm"],
+            "seed": cfg["run"]["seed"],
             "expert_return": expert, "random_return": rand, "env_steps": scores[-1][0] if scores else 0,
             "steps_to_0.9": first[0], "wall_s_to_0.9": first[1],
             "best_score": max(sc for _, sc, _ in scores) if scores else None,

@@ -15,8 +15,7 @@ import argparse
 import json
 import statistics
 import time
-from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> dict:
     lo, hi = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
     obs0, _ = env.reset(seed=0)
     dtypes = args.dtype.split(",")
-    res: dict = {"cpu": cpu_info(), "env": args.env, "horizon": args.horizon, "budget": args.budget, "repeats": args.repeats,
+    res: dict = {"cpu": cpu_info(), "env": args.env, "horizon": args.horizon, "budget": args.budget,
+                 "repeats": args.repeats,
                  "threads": args.threads, "scoring": []}
     models = {(hidden, dt): trained_model(env, hidden, dt) for hidden in hiddens for dt in dtypes}
     for (hidden, dt), m in models.items():

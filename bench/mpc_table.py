@@ -48,7 +48,8 @@ def table(groups: dict[tuple[str, str], list[dict]]) -> str:
             episodes = sum(len(r["eval_returns"]) for r in runs)
             held = (f"{sum(r['cartpole_held_upright_episodes'] for r in runs)}/{episodes} ep."
                     if "cartpole_held_upright_episodes" in runs[0] else "")
-            lines.append(f"| {env.split('/')[-1]} | {opt} | {len(runs)} | **{_fmt(statistics.median(rets))}** ({each}) | "
+            lines.append(f"| {env.split('/')[-1]} | {opt} | {len(runs)} | "
+                         f"**{_fmt(statistics.median(rets))}** ({each}) | "
                          f"{sum(r['eval_terminated'] for r in runs)}/{episodes} | {med('planning_ms_per_step'):.1f} | "
                          f"{med('candidates_per_s'):,.0f} | {med('env_steps'):,.0f} | {held} |")
     return "\n".join(lines)

@@ -19,12 +19,12 @@ import numpy as np
 import torch
 
 import distirl.envs  # noqa: F401
-from distirl.tools.mpc_reference import FullStateObservation
 from distirl.jobs.mpc import eval_seed_base
 from distirl.planning.dynamics import EnvModel
 from distirl.planning.mpc import PlannerConfig, SequenceSpace, sequence_cost
 from distirl.planning.optimizers import CEMConfig, make_optimizer
 from distirl.planning.tasks import make_task
+from distirl.tools.mpc_reference import FullStateObservation
 
 STAGES = (0.3, 0.1, 0.03)
 """CEM's initial std in each stage, as a fraction of the action range."""

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from distirl.actors.sampling_probe import system_sampling
-from distirl.jobs.training import resolve_config
 from distirl.envs.make import EnvConfig, make_env
+from distirl.jobs.training import resolve_config
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.rollout import RolloutConfig, Sampler
 from distirl.transport.channel import TrajectoryReceiver, TrajectorySender, TransportConfig

@@ -8,8 +8,8 @@ Reference: Sutton & Barto (2018), eq. 4.10 and section 4.4.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
 
 from distirl.config import DEFAULT_CONFIG, REPO_ROOT, ConfigError
 from distirl.jobs import JobContext

@@ -8,8 +8,9 @@ import json
 import math
 import subprocess
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import yaml
 
@@ -65,7 +66,7 @@ class RunFolder:
         self.started = time.time()
 
     @classmethod
-    def create(cls, out: str | Path, name: str, job: str, **kwargs: Any) -> "RunFolder":
+    def create(cls, out: str | Path, name: str, job: str, **kwargs: Any) -> RunFolder:
         """A new folder ``out/name`` (``out/<job>-<timestamp>`` when name is empty)."""
         if not name:
             name = f"{job}-{time.strftime('%Y%m%d-%H%M%S')}"

@@ -6,8 +6,8 @@ and a mismatch names the field and both sizes.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 
@@ -89,7 +89,7 @@ class Fragment:
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray], *, policy_version: int, actor_id: int,
-                    seq: int) -> "Fragment":
+                    seq: int) -> Fragment:
         """Build from a name -> array mapping (as decoded from the wire); names must match exactly."""
         missing = [n for n in FRAGMENT_ARRAYS if n not in arrays]
         extra = [n for n in arrays if n not in FRAGMENT_ARRAYS]

@@ -7,8 +7,8 @@ import pytest
 import yaml
 
 from distirl.cli import main
-from distirl.jobs.training import resolve_config
 from distirl.config import ConfigError, apply_overrides, parse_override
+from distirl.jobs.training import resolve_config
 
 CONFIGS = sorted(Path("configs").glob("*.yaml"))
 

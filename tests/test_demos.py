@@ -11,10 +11,10 @@ import pytest
 import yaml
 
 from distirl.cli import main
-from distirl.jobs.training import resolve_config
 from distirl.config import ConfigError, to_dict
 from distirl.data.demos import DemoError, from_trajectories, load_demos, read_imitation, save_demos
 from distirl.envs.make import EnvConfig, spaces_of
+from distirl.jobs.training import resolve_config
 
 SHIPPED = {"hopper-v5.npz": "Hopper-v5", "invertedpendulum-v5.npz": "InvertedPendulum-v5"}
 

@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from distirl.planning.dynamics import (DynamicsConfig, DynamicsModel, prediction_errors, shift_history,
-                                       stack_history)
-from distirl.planning.loop import TransitionData, run_episode, Episode
+from distirl.planning.dynamics import DynamicsConfig, DynamicsModel, prediction_errors, shift_history, stack_history
+from distirl.planning.loop import Episode, TransitionData, run_episode
 from distirl.planning.mpc import MPCController, PlannerConfig, sequence_cost
 from distirl.planning.optimizers import OptResult
 from distirl.planning.tasks import PlanningTask

@@ -8,14 +8,25 @@ import torch
 from distirl.config import ConfigError
 from distirl.envs.gridworld import GridworldSpec, ObjectworldSpec, gridworld, objectworld
 from distirl.envs.tabular_mdp import MDPError
-from distirl.irl.app import (APPConfig, ApprenticeshipLearning, apprenticeship_loop, max_margin_qp,
-                             mixture_weights, projection_step)
+from distirl.irl.app import (
+    APPConfig,
+    ApprenticeshipLearning,
+    apprenticeship_loop,
+    max_margin_qp,
+    mixture_weights,
+    projection_step,
+)
 from distirl.irl.deep_maxent import DeepMaxEntConfig, DeepMaxEntIRL, init_reward_net
-from distirl.irl.exact_mdp import (expected_value, feature_expectations, optimal_policy, policy_value,
-                                  state_action_occupancy)
+from distirl.irl.exact_mdp import (
+    expected_value,
+    feature_expectations,
+    optimal_policy,
+    policy_value,
+    state_action_occupancy,
+)
 from distirl.irl.linear import LinearIRL, LinearIRLConfig, ng_russell_margins
 from distirl.irl.maxent import maxent_objective_and_svf
-from distirl.irl.mmp import MMPConfig, MaximumMarginPlanning, loss_augmented_plan, mmp_loss
+from distirl.irl.mmp import MaximumMarginPlanning, MMPConfig, loss_augmented_plan, mmp_loss
 from distirl.irl.problem import IRLProblem
 from distirl.irl.registry import IRL_ALGORITHMS, make_irl
 from distirl.irl.result import IRLResult
@@ -125,7 +136,8 @@ def test_ng_russell_margins_are_nonnegative_for_the_true_reward():
 
 def test_linear_irl_recovers_goal_and_policy():
     mdp = gridworld(GridworldSpec(size=5, slip=0.1))
-    res = LinearIRL(LinearIRLConfig(l1=0.5)).fit(IRLProblem(mdp=mdp, expert_policy=optimal_policy(mdp, mdp.true_reward)))
+    problem = IRLProblem(mdp=mdp, expert_policy=optimal_policy(mdp, mdp.true_reward))
+    res = LinearIRL(LinearIRLConfig(l1=0.5)).fit(problem)
     assert res.status == "ok"
     assert int(np.argmax(res.reward)) == int(np.argmax(mdp.true_reward))
     assert expected_value_difference(mdp, mdp.true_reward, res.reward)["evd_relative"] < 0.01

@@ -61,7 +61,8 @@ def test_maxent_job_curve_table_and_means(tmp_path):
     assert [(int(r["n_demos"]), int(r["seed"])) for r in rows] == [(1, 0), (1, 1), (8, 0), (8, 1)]
     for mean in summary["curve"]:  # the summary's means are the table's
         sel = [float(r["evd_relative"]) for r in rows if int(r["n_demos"]) == mean["n_demos"]]
-        assert mean["evd_relative"] == pytest.approx(np.mean(sel)) and mean["evd_relative_std"] == pytest.approx(np.std(sel))
+        assert mean["evd_relative"] == pytest.approx(np.mean(sel))
+        assert mean["evd_relative_std"] == pytest.approx(np.std(sel))
     # 8 demonstrations suffice on a 5x5 grid: every seed under 2 % (measured below 0.1 %)
     eight = [r for r in rows if int(r["n_demos"]) == 8]
     assert all(float(r["evd_relative"]) < 0.02 and float(r["reward_correlation"]) > 0.3 for r in eight)

@@ -9,9 +9,16 @@ import pytest
 
 from distirl.envs.gridworld import GridworldSpec, gridworld
 from distirl.envs.tabular_mdp import MDPError, TabularMDP
-from distirl.irl.maxent import (MaxEntConfig, MaxEntIRL, expected_svf_discounted, maxent_expert_counts,
-                                maxent_gradient, maxent_pass, soft_value_iteration_discounted,
-                                soft_value_iteration_finite)
+from distirl.irl.maxent import (
+    MaxEntConfig,
+    MaxEntIRL,
+    expected_svf_discounted,
+    maxent_expert_counts,
+    maxent_gradient,
+    maxent_pass,
+    soft_value_iteration_discounted,
+    soft_value_iteration_finite,
+)
 from distirl.irl.maxent_reference import maxent_pass_loops
 from distirl.irl.problem import IRLProblem
 from distirl.irl.reward_metrics import expected_value_difference
@@ -99,7 +106,7 @@ def test_discounted_svf_is_the_fixed_point_of_its_recursion():
     D = expected_svf_discounted(mdp, pi)
     D_loop = np.zeros(8)
     d = mdp.p0.copy()
-    for t in range(400):
+    for _ in range(400):
         D_loop += d
         d = mdp.discount * np.einsum("s,sa,sak->k", d, pi, mdp.P)
     assert np.allclose(D, D_loop, atol=1e-10)
@@ -109,7 +116,8 @@ def test_maxent_recovers_a_reward_with_small_evd():
     mdp = gridworld(GridworldSpec(size=8, slip=0.3, horizon=16))
     pi = expert_policy(mdp, mdp.true_reward)
     demos = sample_trajectories(mdp, pi, 64, 16, np.random.default_rng(0))
-    res = MaxEntIRL(MaxEntConfig(iterations=150, lr=0.05, optimizer="adam", l2=1.0)).fit(IRLProblem(mdp=mdp, demos=demos))
+    algo = MaxEntIRL(MaxEntConfig(iterations=150, lr=0.05, optimizer="adam", l2=1.0))
+    res = algo.fit(IRLProblem(mdp=mdp, demos=demos))
     assert res.history[-1]["objective"] > res.history[0]["objective"]
     assert expected_value_difference(mdp, mdp.true_reward, res.reward)["evd_relative"] < 0.05
     # the learned reward ranks the goal highest

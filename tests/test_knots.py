@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from distirl.planning.mpc import LocalPlanner, PlannerConfig, SequenceSpace, knot_matrix
+from distirl.planning.mpc import PlannerConfig, SequenceSpace, knot_matrix
 from distirl.planning.optimizers import make_optimizer
 
 

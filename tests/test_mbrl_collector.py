@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import zmq
+from test_mpc import TINY
 
 from distirl.actors.mbrl_collector import RayCollector, episode_message, message_episode
 from distirl.cli import main as cli_main
@@ -17,8 +18,6 @@ from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig
 from distirl.planning.tasks import make_task
 from distirl.transport.wire import WireError, decode, encode
 
-from test_mpc import TINY
-
 MODEL = DynamicsConfig(hidden=16, layers=2, epochs=3)
 PLANNER = PlannerConfig(optimizer="cem", horizon=4, budget=40, population=20)
 LO, HI = np.array([-2.0]), np.array([2.0])
@@ -26,7 +25,8 @@ LO, HI = np.array([-2.0]), np.array([2.0])
 
 def _episode(t: int = 5, **kw) -> Episode:
     rng = np.random.default_rng(t)
-    fields = dict(obs=rng.normal(size=(t + 1, 3)).astype(np.float32), actions=rng.normal(size=(t, 1)).astype(np.float32),
+    fields = dict(obs=rng.normal(size=(t + 1, 3)).astype(np.float32),
+                  actions=rng.normal(size=(t, 1)).astype(np.float32),
                   ret=-12.5, env_steps=2 * t, terminated=False, seed=77, plan_ms=3.5, plans=t, evaluations=40 * t)
     fields.update(kw)
     return Episode(**fields)
@@ -133,8 +133,8 @@ def test_mpc_job_with_rollout_workers_matches_in_process(tmp_path, ray_session):
 
 
 def test_rollout_workers_and_planner_actors_together_are_rejected():
-    from distirl.jobs.training import resolve_config
     from distirl.config import ConfigError
+    from distirl.jobs.training import resolve_config
 
     with pytest.raises(ConfigError, match="rollout_workers and actors.num_planners cannot both be > 0"):
         resolve_config("configs/mpc_pendulum.yaml", ["actors.rollout_workers=2", "actors.num_planners=2"])

@@ -8,16 +8,16 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from distirl.tools import mpc_reference
 from distirl.cli import main as cli_main
-from distirl.jobs.training import resolve_config
 from distirl.config import ConfigError
 from distirl.jobs import JobContext
 from distirl.jobs.mpc import run_mpc
+from distirl.jobs.training import resolve_config
 from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
 from distirl.planning.mpc import LocalPlanner, PlannerConfig, sequence_cost
 from distirl.planning.tasks import make_task, pendulum_reward
 from distirl.runs import RunFolder
+from distirl.tools import mpc_reference
 
 TINY = ["env.max_episode_steps=20", "model.hidden=16", "model.epochs=2", "planner.horizon=3",
         "planner.budget=20", "planner.population=10", "train.random_episodes=1", "train.iterations=1",
@@ -175,7 +175,8 @@ def test_scoring_bench_runs_both_dtypes_against_a_float32_loop():
         assert r["batched_candidates_per_s"] > 0 and r["loop_candidates_per_s"] > 0
         # one repeat: the paired ratio is the ratio of the two rates
         assert r["batched_over_loop"] == pytest.approx(r["batched_candidates_per_s"] / r["loop_candidates_per_s"])
-        assert r["batched_over_loop_cpu"] == pytest.approx(r["batched_candidates_per_cpu_s"] / r["loop_candidates_per_cpu_s"])
+        ratio = r["batched_candidates_per_cpu_s"] / r["loop_candidates_per_cpu_s"]
+        assert r["batched_over_loop_cpu"] == pytest.approx(ratio)
 
 
 @pytest.mark.parametrize("env_id", ["distirl/BallBalancer-v0", "distirl/Qube-v0"])

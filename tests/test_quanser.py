@@ -14,8 +14,14 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import distirl.envs  # noqa: F401  (registers the ids)
-from distirl.envs.quanser import (BallBalancerEnv, BallBalancerParams, CartpoleParams, CartpoleSwingEnv, QubeEnv,
-                                  QubeParams)
+from distirl.envs.quanser import (
+    BallBalancerEnv,
+    BallBalancerParams,
+    CartpoleParams,
+    CartpoleSwingEnv,
+    QubeEnv,
+    QubeParams,
+)
 from distirl.envs.quanser.ball_balancer import ball_derivative, ball_static_plate_energy
 from distirl.envs.quanser.cartpole import cartpole_derivative, cartpole_energy, cartpole_momentum
 from distirl.envs.quanser.common import first_order_velocity_filter, zoh_filter

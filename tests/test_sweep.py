@@ -9,9 +9,8 @@ import pytest
 import yaml
 
 from distirl.actors.sweep import override_text
+from distirl.config import REPO_ROOT, ConfigError, parse_override
 from distirl.jobs.training import resolve_config, sweep
-from distirl.config import REPO_ROOT
-from distirl.config import ConfigError, parse_override
 
 BASE = str(REPO_ROOT / "configs" / "easy21_qlearning.yaml")
 

@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 
 from distirl.cli import main
-from distirl.config import REPO_ROOT
-from distirl.jobs.training import resolve_config
-from distirl.config import ConfigError
+from distirl.config import REPO_ROOT, ConfigError
 from distirl.envs.easy21 import dealer_final_distribution, easy21_model
+from distirl.jobs.training import resolve_config
 from distirl.tabular.dp import DPConfig, policy_iteration, value_iteration
 from distirl.tabular.exact import policy_evaluation, score_policy
 from distirl.tabular.mc import MonteCarloConfig, MonteCarloControl

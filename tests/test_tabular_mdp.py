@@ -8,9 +8,14 @@ import numpy as np
 import pytest
 
 from distirl import bellman
-
-from distirl.envs.gridworld import (GridworldSpec, ObjectworldSpec, grid_transitions, gridworld,
-                                    objectworld, objectworld_layout)
+from distirl.envs.gridworld import (
+    GridworldSpec,
+    ObjectworldSpec,
+    grid_transitions,
+    gridworld,
+    objectworld,
+    objectworld_layout,
+)
 from distirl.envs.tabular_mdp import MDPError, TabularMDP, validate_trajectories
 from distirl.irl.exact_mdp import greedy_policy, policy_value, state_occupancy, value_iteration
 from distirl.irl.reward_metrics import expected_value_difference

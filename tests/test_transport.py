@@ -11,8 +11,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from distirl.transport.auth import Endpoint
-from distirl.transport.channel import (FrameDecoder, TrajectoryReceiver, TrajectorySender, TransportConfig,
-                                       fragment_message, message_limit)
+from distirl.transport.channel import (
+    FrameDecoder,
+    TrajectoryReceiver,
+    TrajectorySender,
+    TransportConfig,
+    fragment_message,
+    message_limit,
+)
 from distirl.transport.wire import ALLOWED_DTYPES, Message, WireError, decode, encode
 from distirl.types import Fragment
 
@@ -135,7 +141,7 @@ def test_fuzzed_frames_are_decoded_exactly_or_rejected(data):
         assert decoder.accept(frames) is None and decoder.num_rejected == 1
         return
     # Accepted: every array must equal the bytes it was decoded from.
-    for (name, dtype, shape), frame in zip(msgpack.unpackb(frames[0])["arrays"], frames[1:]):
+    for (name, _dtype, shape), frame in zip(msgpack.unpackb(frames[0])["arrays"], frames[1:]):
         assert msg.arrays[name].tobytes() == frame
         assert msg.arrays[name].shape == tuple(shape)
     decoder.accept(frames)  # never raises, whether or not the arrays form a fragment

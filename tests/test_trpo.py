@@ -8,8 +8,16 @@ import pytest
 import torch
 
 from distirl.nets.policy import ActorCritic, PolicyConfig
-from distirl.rl.trpo import (TRPO, TRPOConfig, backtracking_line_search, conjugate_gradient,
-                             fisher_vector_product, fit_value, flat_params, set_flat_params)
+from distirl.rl.trpo import (
+    TRPO,
+    TRPOConfig,
+    backtracking_line_search,
+    conjugate_gradient,
+    fisher_vector_product,
+    fit_value,
+    flat_params,
+    set_flat_params,
+)
 from distirl.types import Batch
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

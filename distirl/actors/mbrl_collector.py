@@ -88,7 +88,8 @@ class EpisodeWorker:
     def run(self, policy: Policy, seeds: list[int], version: int) -> int:
         """Run one episode per seed and send each as it ends; returns the number sent."""
         if policy == "mpc" and version != self.version:
-            raise RuntimeError(f"episode worker {self.worker_id} holds model version {self.version}, asked for {version}")
+            raise RuntimeError(f"episode worker {self.worker_id} holds model version {self.version}, "
+                               f"asked for {version}")
         for seed in seeds:
             ep = self.local.collect(policy, [int(seed)])[0]
             msg = episode_message(ep, worker_id=self.worker_id, seq=self.seq, version=max(version, 0))

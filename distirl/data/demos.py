@@ -73,7 +73,7 @@ class Transitions:
     def __len__(self) -> int:
         return int(len(self.obs))
 
-    def take(self, idx: np.ndarray) -> "Transitions":
+    def take(self, idx: np.ndarray) -> Transitions:
         """The rows ``idx``."""
         lp = None if self.log_probs is None else self.log_probs[idx]
         return Transitions(self.obs[idx], self.actions[idx], self.next_obs[idx], self.done[idx], lp)
@@ -161,7 +161,7 @@ class DemoSet:
         done[ends] = self.terminated
         return Transitions(self.obs[idx], self.actions, self.obs[idx + 1], done)
 
-    def head(self, k: int) -> "DemoSet":
+    def head(self, k: int) -> DemoSet:
         """The first ``k`` trajectories (all of them when k exceeds K)."""
         k = min(int(k), self.num_trajectories)
         if k < 1:

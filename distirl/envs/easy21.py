@@ -13,7 +13,7 @@ since red cards make the chain cyclic), so dynamic programming needs no sampling
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from typing import Any
 
 import gymnasium
@@ -58,7 +58,7 @@ def state_index(dealer: int, player: int) -> int:
     return (dealer - 1) * N_PLAYER + (player - 1)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _dealer_final(dealer_stick: int) -> np.ndarray:
     deltas, probs = card_deltas()
     out = np.zeros((N_PLAYER, N_PLAYER + 1))
@@ -129,7 +129,7 @@ class Easy21Model:
             raise ValueError(f"Easy21Model.start sums to {self.start.sum()}, not 1")
 
 
-@lru_cache(maxsize=None)
+@cache
 def _model(dealer_stick: int) -> Easy21Model:
     deltas, probs = card_deltas()
     P = np.zeros((N_STATES, N_ACTIONS, N_STATES))

@@ -5,8 +5,8 @@ State index ``s = row * N + col``. Actions of the gridworld: 0 up, 1 down, 2 lef
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

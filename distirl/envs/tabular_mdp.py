@@ -132,7 +132,7 @@ class TabularMDP:
                             discount=self.discount, horizon=self.horizon, p0=self.p0)
 
     @classmethod
-    def load(cls, path: str) -> "TabularMDP":
+    def load(cls, path: str) -> TabularMDP:
         """Read an MDP written by :meth:`save`."""
         with np.load(path) as z:
             r = z["true_reward"]

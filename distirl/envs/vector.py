@@ -5,7 +5,7 @@ true final observation of each finished episode directly.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np

@@ -9,8 +9,9 @@ constraint set; with ``'drop_oldest'`` the oldest learner constraint is dropped 
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, ClassVar, Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 

@@ -1,8 +1,9 @@
 """cvxpy solves whose outcome is a value: a status, the solution if any, and the constraints tried."""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

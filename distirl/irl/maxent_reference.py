@@ -5,7 +5,7 @@ log space)."""
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 
 def maxent_pass_loops(succ: Sequence[Sequence[Sequence[tuple[int, float]]]], r: Sequence[float],

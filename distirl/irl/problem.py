@@ -1,8 +1,9 @@
 """One inverse RL problem on a known tabular MDP: the model, and what the learner is told about the expert."""
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import numpy as np
 

@@ -1,8 +1,9 @@
 """What an inverse RL algorithm returns: the learned reward, its trace and the algorithm's own figures."""
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -14,7 +15,8 @@ class IRLResult:
     reward: np.ndarray
     """(S,) float64: learned reward, received in each state."""
     weights: np.ndarray | None = None
-    """(K,) float64: weights of ``reward = features @ weights`` where the reward is linear in the features, else None."""
+    """(K,) float64: weights of ``reward = features @ weights`` where the reward is linear in the features, else
+    None."""
     history: tuple[dict, ...] = ()
     """Per logged iteration, the algorithm's metrics (``iteration`` plus scalars such as ``objective``)."""
     status: str = "ok"

@@ -7,9 +7,10 @@ solves, logs through ``folder`` and returns the job's own summary keys (a dict o
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from distirl.config import ConfigError
 

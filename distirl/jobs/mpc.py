@@ -1,9 +1,10 @@
 """``job: mpc``: learned-dynamics MPC (Nagabandi et al. 2018) with RS / SA / ABC / CEM, optionally on planner actors.
 
-Summary keys: ``optimizer``, ``eval_return`` (the mean of 10 episodes, also ``eval_return_mean``) and ``_std``, ``planning_ms_per_step``,
-``candidates_per_s``, ``predict_path`` (how the model predicts on this CPU), ``model_one_step_mse`` and the H-step error on held-out episodes, ``env_steps``.
-The final model is written to ``checkpoints/dynamics.npz`` (``DynamicsModel.load``; ``python -m distirl.tools.mpc_reference
---model RUN`` plans on it).
+Summary keys: ``optimizer``, ``eval_return`` (the mean of 10 episodes, also ``eval_return_mean``) and ``_std``,
+``planning_ms_per_step``, ``candidates_per_s``, ``predict_path`` (how the model predicts on this CPU),
+``model_one_step_mse`` and the H-step error on held-out episodes, ``env_steps``. The final model is written to
+``checkpoints/dynamics.npz`` (``DynamicsModel.load``; ``python -m distirl.tools.mpc_reference --model RUN`` plans
+on it).
 """
 from __future__ import annotations
 

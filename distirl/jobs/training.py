@@ -3,8 +3,9 @@ write its summary. The command line, sweeps and benchmark scripts call these wit
 from __future__ import annotations
 
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from distirl.config import DEFAULT_CONFIG, ConfigError, RunConfig, apply_overrides, build, load_yaml, to_dict
 from distirl.jobs import JobContext, get_job

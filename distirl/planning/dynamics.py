@@ -69,7 +69,7 @@ class Normaliser:
     """(D,) standard deviation."""
 
     @classmethod
-    def fit(cls, x: np.ndarray) -> "Normaliser":
+    def fit(cls, x: np.ndarray) -> Normaliser:
         """Statistics of the rows of ``x`` (N, D)."""
         return cls(mean=x.mean(axis=0), std=np.maximum(x.std(axis=0), 1e-6))
 
@@ -291,7 +291,7 @@ def prediction_errors(model: DynamicsModel, episodes: list[tuple[np.ndarray, np.
         t_len = a.shape[0]
         states.append(s)
         z = stack_history(s, a, model.config.history)
-        one.append(((model.predict(z[:-1], a)[:, :d] - s[1:]) ** 2))
+        one.append((model.predict(z[:-1], a)[:, :d] - s[1:]) ** 2)
         if t_len >= horizon:
             starts = np.arange(t_len - horizon + 1)
             acts = np.stack([a[t:t + horizon] for t in starts])
@@ -343,4 +343,5 @@ class EnvModel:
 
     def predict(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Next model states ``(N, z_dim)``."""
-        return self.step_torch(torch.as_tensor(np.asarray(s, np.float32)), torch.as_tensor(np.asarray(a, np.float32)))[0].numpy()
+        s_t, a_t = torch.as_tensor(np.asarray(s, np.float32)), torch.as_tensor(np.asarray(a, np.float32))
+        return self.step_torch(s_t, a_t)[0].numpy()

@@ -12,8 +12,9 @@ coarse transitions (the control-rate reduction keeps horizons in seconds afforda
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Callable, Literal, Protocol
+from typing import Literal, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -63,7 +64,7 @@ def run_episode(env: gym.Env, act: ActFn, *, seed: int, action_repeat: int = 1) 
     ret, steps, terminated, done = 0.0, 0, False, False
     while not done:
         a = np.asarray(act(obs_list[-1]), np.float32)
-        for i in range(action_repeat):
+        for i in range(action_repeat):  # noqa: B007  (i is read after the loop)
             obs, r, te, tr, _ = env.step(a)
             ret += float(r)
             steps += 1

@@ -8,15 +8,24 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Literal, Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 import torch
 
 from distirl.planning.dynamics import DynamicsModel, stack_history
-from distirl.planning.optimizers import (ABCConfig, CEMConfig, Optimizer, OptimizerConfig, OptResult, SAConfig,
-                                         make_optimizer, shift_plan)
+from distirl.planning.optimizers import (
+    ABCConfig,
+    CEMConfig,
+    Optimizer,
+    OptimizerConfig,
+    OptResult,
+    SAConfig,
+    make_optimizer,
+    shift_plan,
+)
 from distirl.planning.tasks import PlanningTask
 
 

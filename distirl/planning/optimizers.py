@@ -9,8 +9,8 @@ at a time; here the same algorithms run on populations.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 

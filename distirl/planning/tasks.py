@@ -7,8 +7,8 @@ definition, ``-(angle_normalize(th)^2 + 0.1 th_dot^2 + 0.001 u^2)`` with ``u`` c
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import gymnasium as gym
 import numpy as np

@@ -90,7 +90,8 @@ class PPO:
         ret = torch.as_tensor(batch.returns)
         old_v = torch.as_tensor(batch.values)
         n = len(batch)
-        stats: dict[str, list[float]] = {k: [] for k in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")}
+        names = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
+        stats: dict[str, list[float]] = {k: [] for k in names}
         stopped = False
         for _ in range(cfg.epochs):
             order = self.rng.permutation(n)

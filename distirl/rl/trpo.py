@@ -8,8 +8,9 @@ fitted separately by L-BFGS (as in the EI339 seed, 25 iterations, L2 1e-3) or by
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Literal, Sequence
+from typing import Literal
 
 import numpy as np
 import torch
@@ -252,9 +253,10 @@ class TRPO:
                     new_loss, new_dist = surrogate_loss()
                     return float(new_loss), float(mean_kl(new_dist))
 
-            res = backtracking_line_search(evaluate, x0, fullstep, loss0=float(loss.detach()), expected_improve=expected,
-                                           max_kl=cfg.max_kl, backtrack_coef=cfg.backtrack_coef,
-                                           max_backtracks=cfg.max_backtracks, accept_ratio=cfg.accept_ratio)
+            res = backtracking_line_search(evaluate, x0, fullstep, loss0=float(loss.detach()),
+                                           expected_improve=expected, max_kl=cfg.max_kl,
+                                           backtrack_coef=cfg.backtrack_coef, max_backtracks=cfg.max_backtracks,
+                                           accept_ratio=cfg.accept_ratio)
             set_flat_params(self.params, res.x)
             accepted, kl, frac, backtracks = res.accepted, res.kl, res.step_frac, res.backtracks
             out["expected_improve"] = expected

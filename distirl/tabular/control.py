@@ -79,7 +79,8 @@ class TabularLearner:
             total_r += self._run(*self.deals.starts(n))
             done += n
         self.episodes += episodes
-        return {"train_return": total_r / max(episodes, 1), "steps_per_episode": (self.steps - steps0) / max(episodes, 1)}
+        return {"train_return": total_r / max(episodes, 1),
+                "steps_per_episode": (self.steps - steps0) / max(episodes, 1)}
 
     def _run(self, dealer: list[int], player: list[int], final: list[int]) -> int:
         raise NotImplementedError

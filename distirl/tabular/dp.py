@@ -5,8 +5,9 @@ Reference: Sutton & Barto (2018), sections 4.3 (policy iteration) and 4.4 (value
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

@@ -12,8 +12,9 @@ against dtype x shape, and the total size against a limit; anything else raises
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -122,7 +123,8 @@ def decode(frames: Sequence[Any], *, max_bytes: int = DEFAULT_MAX_BYTES) -> Mess
         buf = _buffer(frame)
         expected = math.prod(shape) * np.dtype(dtype).itemsize
         if len(buf) != expected:
-            raise WireError("size_mismatch", f"array {name!r}: {len(buf)} bytes, header says {dtype}{shape} = {expected}")
+            raise WireError("size_mismatch",
+                            f"array {name!r}: {len(buf)} bytes, header says {dtype}{shape} = {expected}")
         total += expected
         if total > max_bytes:
             raise WireError("too_large", f"message exceeds the limit of {max_bytes} bytes")

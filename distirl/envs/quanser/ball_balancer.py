@@ -38,8 +38,7 @@ import gymnasium as gym
 import numpy as np
 
 from distirl.envs.quanser.base import QuanserEnv
-from distirl.envs.quanser.common import (DiscreteFilter, as_batch, first_order_velocity_filter, in_box,
-                                         integrate_step)
+from distirl.envs.quanser.common import DiscreteFilter, as_batch, first_order_velocity_filter, in_box, integrate_step
 
 STATE_MAX = np.array([np.pi / 4, np.pi / 4, 0.15, 0.15, 4 * np.pi, 4 * np.pi, 0.5, 0.5])
 """Exact-state (and observation) box half-widths [A ball_balancer/base.py:41-57]."""

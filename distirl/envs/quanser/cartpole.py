@@ -85,7 +85,7 @@ class CartpoleParams:
     """Sign of ``mp pl sin th th_dot^2`` in the cart equation: -1 as copy A, +1 as the Lagrangian (copy B)."""
 
     @classmethod
-    def for_pole(cls, long_pole: bool) -> "CartpoleParams":
+    def for_pole(cls, long_pole: bool) -> CartpoleParams:
         """Parameters of the short (0.3365 m, 0.127 kg) or long (0.641 m, 0.23 kg) pole."""
         return replace(cls(), mp=0.23, pl=0.641 / 2.0) if long_pole else cls()
 

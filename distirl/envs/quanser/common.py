@@ -6,8 +6,9 @@ Everything here is a pure function (or a small immutable object) over batches: a
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 
