@@ -16,6 +16,7 @@ import time
 
 from distirl.data.demos import load_demos
 from distirl.envs.make import EnvConfig, spaces_of
+from distirl.irl.adversarial import AdversarialConfig
 from distirl.irl.gail import GAILConfig
 from distirl.irl.vail import VAILConfig
 from distirl.jobs.imitation import make_reward_learner
@@ -33,11 +34,11 @@ def build(variant: str, env: EnvConfig, policy: PolicyConfig, expert) -> Learner
     extra = {}
     if irl:
         cfg = {"gail": GAILConfig(minibatch_size=512), "vail": VAILConfig(minibatch_size=512)}[irl]
+        schedule = AdversarialConfig(disc_updates={"gail": 2, "vail": 3}[irl])
         extra = dict(reward_learner=functools.partial(make_reward_learner, irl, obs_dim=obs_space.shape[0],
                                                       act_dim=act_space.shape[0], discrete=False, config=cfg,
-                                                      expert=expert, seed=0), expert=expert)
-    learner_cfg = LearnerConfig(algorithm=algo, train_batch_size=4096, max_policy_lag=10**9,
-                                disc_updates={"": 0, "gail": 2, "vail": 3}[irl])
+                                                      schedule=schedule, expert=expert, seed=0))
+    learner_cfg = LearnerConfig(algorithm=algo, train_batch_size=4096, max_policy_lag=10**9)
     return Learner(env=env, policy=policy, ppo=PPOConfig(epochs=10, minibatch_size=128, vf_clip=0.0),
                    trpo=TRPOConfig(), learner=learner_cfg, **extra)
 

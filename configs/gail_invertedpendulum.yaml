@@ -15,6 +15,7 @@ rollout:
 learner:
   train_batch_size: 4096
   max_policy_lag: 1
+adversarial:
   disc_updates: 1
 ppo:
   lr: 0.0003

@@ -15,9 +15,10 @@ learner:
   train_batch_size: 8192
   algorithm: trpo
   max_policy_lag: 1
+adversarial:
   disc_updates: 2
-  disc_stop_accuracy: 0.8
-  disc_stop_permanent: false
+  stop_accuracy: 0.8
+  stop_permanent: false
 trpo:
   gamma: 0.99
   lam: 0.97

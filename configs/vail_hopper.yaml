@@ -14,9 +14,10 @@ rollout:
 learner:
   train_batch_size: 4096
   max_policy_lag: 1
+adversarial:
   disc_updates: 3
-  disc_stop_accuracy: 0.8
-  disc_stop_permanent: false
+  stop_accuracy: 0.8
+  stop_permanent: false
 ppo:
   lr: 0.0003
   epochs: 10

@@ -1,24 +1,30 @@
 """Reward learners against closed forms (BCE, reward forms, gradient penalty, Gaussian KL, the dual
-step on beta, AIRL's structured discriminator), BC on a linear expert, and the learner's hook."""
+step on beta, AIRL's structured discriminator), BC on a linear expert, the adversarial schedule
+(passes, minibatches, stop rule), the learner's hook, one meaning of ``done``, and checkpoints."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from distirl.cli import main
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig
+from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner, minibatches
 from distirl.irl.airl import AIRL, AIRLConfig, airl_logits, shaped_reward
 from distirl.irl.bc import BC, BCConfig, bc_loss
 from distirl.irl.gail import GAIL, GAILConfig, accuracies, discriminator_loss, gail_reward, gradient_penalty
 from distirl.irl.vail import VAIL, VAILConfig, beta_dual_update, bottleneck_loss, gaussian_kl_standard
 from distirl.nets.policy import ActorCritic, PolicyConfig
-from distirl.rl.learner import EvalConfig, Learner, LearnerConfig
+from distirl.rl.learner import EvalConfig, Learner, LearnerConfig, reward_transitions
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.rollout import RolloutConfig, Sampler
+from distirl.types import Fragment
+
 
 @pytest.fixture(autouse=True)
 def one_torch_thread():
@@ -76,8 +82,8 @@ def test_discriminators_separate_expert_from_policy(cls, cfg):
     expert, policy = blobs(256, 1.0, 0), blobs(256, -1.0, 1)
     d = cls(obs_dim=3, act_dim=2, config=cfg, expert=expert)
     for _ in range(50):
-        m = d.update(policy, expert)
-    assert m["expert_acc"] > 0.9 and m["policy_acc"] > 0.9 and m["disc_loss"] < 1.0
+        m = d.update(policy)
+    assert m["expert_acc"] > 0.9 and m["policy_acc"] > 0.9 and m["disc_loss"] < 1.0 and m["disc_trained"] == 1.0
     r_e = d.reward(expert.obs, expert.actions, expert.next_obs, expert.done)
     r_p = d.reward(policy.obs, policy.actions, policy.next_obs, policy.done)
     assert r_e.shape == (256,) and r_e.mean() > r_p.mean() + 1.0
@@ -107,7 +113,7 @@ def test_vail_beta_moves_and_persists_across_updates():
     d = VAIL(obs_dim=3, act_dim=2, config=cfg, expert=expert)
     betas, kls = [], []
     for _ in range(3):
-        m = d.update(policy, expert)
+        m = d.update(policy)
         betas.append(m["beta"])
         kls.append(m["kl"])
     expect, b = [], 0.0
@@ -132,11 +138,11 @@ def test_airl_structured_discriminator_and_state_only_reward():
     np.testing.assert_allclose(d.numpy(), (f.exp() / (f.exp() + log_pi.exp())).numpy(), rtol=1e-5)
 
     expert, policy = blobs(256, 1.0, 0), blobs(256, -1.0, 1)
-    expert = Transitions(expert.obs, expert.actions, expert.next_obs, expert.done, np.full(256, -1.0, np.float32))
     policy = Transitions(policy.obs, policy.actions, policy.next_obs, policy.done, np.full(256, -1.0, np.float32))
+    log_pi = lambda obs, act: np.full(len(obs), -1.0, np.float32)   # noqa: E731
     airl = AIRL(obs_dim=3, act_dim=2, config=AIRLConfig(hidden=(32,), lr=1e-2, reward_form="g"), expert=expert)
     for _ in range(40):
-        m = airl.update(policy, expert)
+        m = airl.update(policy, log_pi)
     assert m["expert_acc"] > 0.9 and m["policy_acc"] > 0.9
     r1 = airl.reward(expert.obs, expert.actions, expert.next_obs, expert.done)
     r2 = airl.reward(expert.obs, -expert.actions, expert.next_obs, expert.done)
@@ -147,7 +153,9 @@ def test_airl_structured_discriminator_and_state_only_reward():
     np.testing.assert_allclose(soft.reward(expert.obs, expert.actions, expert.next_obs, expert.done),
                                np.log1p(np.exp(f_soft)), rtol=1e-5)
     with pytest.raises(ValueError, match="log_probs"):
-        airl.update(Transitions(policy.obs, policy.actions, policy.next_obs, policy.done), expert)
+        airl.update(Transitions(policy.obs, policy.actions, policy.next_obs, policy.done), log_pi)
+    with pytest.raises(ValueError, match="log_prob"):
+        airl.update(policy)
 
 
 def test_bc_recovers_a_linear_expert():
@@ -168,54 +176,72 @@ def test_bc_recovers_a_linear_expert():
     assert bc_loss(lp, torch.tensor([2.0, 2.0]), 0.5).item() == pytest.approx(2.0 - 1.0)
 
 
-class FakeRewardLearner:
-    """Records what the learner hands it; accuracies are set by the test."""
+EXPERT = Transitions(np.zeros((10, 4), np.float32), np.zeros((10, 1), np.float32), np.zeros((10, 4), np.float32),
+                     np.zeros(10, bool))
 
-    needs_log_probs = False
 
-    def __init__(self, acc: float):
-        self.acc, self.updates, self.evaluations, self.seen_actions = acc, 0, 0, []
+class FakeDiscriminator(AdversarialRewardLearner):
+    """Counts its gradient steps and records what it is handed; accuracies are set by the test."""
 
-    def reward(self, obs, act, next_obs, done):
+    def __init__(self, acc: float, schedule: AdversarialConfig, minibatch_size: int = 0):
+        super().__init__(expert=EXPERT, schedule=schedule, minibatch_size=minibatch_size, normalize_reward=False,
+                         seed=0)
+        self.acc, self.steps, self.sizes, self.seen_actions = acc, 0, [], []
+
+    def train_step(self, policy, expert):
+        self.steps += 1
+        self.sizes.append((len(policy), len(expert)))
+        self.seen_actions.append(policy.actions)
+        return {"disc_loss": float(self.steps)}
+
+    def evaluate(self, policy, expert):
+        return {"expert_acc": self.acc, "policy_acc": self.acc}
+
+    def raw_reward(self, obs, act, next_obs, done):
         self.seen_actions.append(act)
         return (2.0 * obs[:, 0] + act[:, 0]).astype(np.float32)
 
-    def update(self, policy, expert):
-        self.updates += 1
-        self.seen_actions.append(policy.actions)
-        return {"expert_acc": self.acc, "policy_acc": self.acc}
+    def network_state(self):
+        return {"steps": self.steps}
 
-    def evaluate(self, policy, expert):
-        self.evaluations += 1
-        return {"expert_acc": self.acc, "policy_acc": self.acc}
-
-    def state(self):
-        return {}
-
-    def load_state(self, state):
-        pass
+    def load_network_state(self, state):
+        self.steps = state["steps"]
 
 
-def hook_learner(fake, **learner_kw):
+def test_minibatches_cover_the_policy_batch_once_with_equal_expert_draws():
+    pairs = list(minibatches(10, 3, 4, np.random.default_rng(0)))
+    assert [len(p) for p, _ in pairs] == [4, 4, 2] and [len(e) for _, e in pairs] == [4, 4, 2]
+    assert sorted(np.concatenate([p for p, _ in pairs]).tolist()) == list(range(10))
+    assert all(((e >= 0) & (e < 3)).all() for _, e in pairs)
+    assert [len(p) for p, _ in minibatches(10, 3, 0, np.random.default_rng(0))] == [10]
+
+
+def test_schedule_runs_passes_of_minibatch_steps_and_reports_the_last_pass():
+    d = FakeDiscriminator(0.5, AdversarialConfig(disc_updates=2), minibatch_size=4)
+    m = d.update(Transitions(np.zeros((10, 4), np.float32), np.zeros((10, 1), np.float32),
+                             np.zeros((10, 4), np.float32), np.zeros(10, bool)))
+    assert d.steps == 6 and d.sizes == [(4, 4), (4, 4), (2, 2)] * 2
+    assert m == {"disc_loss": 5.0, "expert_acc": 0.5, "policy_acc": 0.5, "disc_trained": 1.0}   # mean of steps 4-6
+
+
+def hook_learner(fake, batch_size: int = 128):
     env = EnvConfig(id="InvertedPendulum-v5", num_envs=2)
     pol = PolicyConfig(hidden=(8,), init_log_std=1.0)   # wide: many sampled actions fall outside [-3, 3]
-    expert = Transitions(np.zeros((10, 4), np.float32), np.zeros((10, 1), np.float32),
-                         np.zeros((10, 4), np.float32), np.zeros(10, bool))
-    learner = Learner(env=env, policy=pol, ppo=PPOConfig(epochs=1), evaluation=EvalConfig(),
-                      learner=LearnerConfig(train_batch_size=128, **learner_kw), reward_learner=lambda: fake,
-                      expert=expert)
+    learner = Learner(env=env, policy=pol, ppo=PPOConfig(epochs=1, minibatch_size=min(64, batch_size)),
+                      evaluation=EvalConfig(), learner=LearnerConfig(train_batch_size=batch_size),
+                      reward_learner=lambda: fake)
     sampler = Sampler(env=env, policy=pol, rollout=RolloutConfig(fragment_length=64), actor_id=0, seed=1)
     return learner, sampler
 
 
 def test_learner_relabels_with_clipped_actions_and_applies_the_stop_rule():
-    fake = FakeRewardLearner(acc=0.9)
-    learner, sampler = hook_learner(fake, disc_updates=3, disc_stop_accuracy=0.8, disc_stop_permanent=True)
+    fake = FakeDiscriminator(0.9, AdversarialConfig(disc_updates=3, stop_accuracy=0.8, stop_permanent=True))
+    learner, sampler = hook_learner(fake)
     try:
         frag = sampler.sample()
         learner.add(frag)
         m = learner.update()
-        assert fake.updates == 3 and m["disc_trained"] == 1.0
+        assert fake.steps == 3 and m["disc_trained"] == 1.0
         raw = frag.actions.reshape(-1, 1)
         assert np.abs(raw).max() > 3.0                     # some sampled actions exceed the bounds
         assert all(np.abs(a).max() <= 3.0 for a in fake.seen_actions)
@@ -224,23 +250,93 @@ def test_learner_relabels_with_clipped_actions_and_applies_the_stop_rule():
         sampler.set_weights(learner.version, learner.weights())
         learner.add(sampler.sample())
         m2 = learner.update()                             # both accuracies were > 0.8: D is frozen for good
-        assert fake.updates == 3 and m2["disc_trained"] == 0.0 and not learner.disc_active
+        assert fake.steps == 3 and m2["disc_trained"] == 0.0 and not fake.active
     finally:
         sampler.close()
 
 
 def test_learner_skip_rule_trains_only_below_threshold():
-    fake = FakeRewardLearner(acc=0.9)
-    learner, sampler = hook_learner(fake, disc_updates=2, disc_stop_accuracy=0.8, disc_stop_permanent=False)
+    fake = FakeDiscriminator(0.9, AdversarialConfig(disc_updates=2, stop_accuracy=0.8, stop_permanent=False))
+    learner, sampler = hook_learner(fake)
     try:
         learner.add(sampler.sample())
-        assert learner.update()["disc_trained"] == 0.0 and fake.updates == 0
+        assert learner.update()["disc_trained"] == 0.0 and fake.steps == 0
         fake.acc = 0.5
         sampler.set_weights(learner.version, learner.weights())
         learner.add(sampler.sample())
-        assert learner.update()["disc_trained"] == 1.0 and fake.updates == 2
+        assert learner.update()["disc_trained"] == 1.0 and fake.steps == 2 and fake.active
     finally:
         sampler.close()
+
+
+def fragment_with_episode_ends(seed: int = 0) -> Fragment:
+    """T=8 steps of M=2 InvertedPendulum envs with terminal steps and time-limit truncations."""
+    rng = np.random.default_rng(seed)
+    t, m = 8, 2
+    terminated, truncated = np.zeros((t, m), bool), np.zeros((t, m), bool)
+    terminated[2, 0] = terminated[6, 1] = True
+    truncated[4, 0] = truncated[3, 1] = truncated[7, 0] = True
+    f32 = lambda *shape: rng.normal(size=shape).astype(np.float32)   # noqa: E731
+    return Fragment(obs=f32(t, m, 4), next_obs=f32(t, m, 4), actions=f32(t, m, 1), rewards=np.ones((t, m), np.float32),
+                    terminated=terminated, truncated=truncated, log_probs=f32(t, m), values=f32(t, m),
+                    episode_returns=np.ones(5, np.float32), episode_lengths=np.ones(5, np.int64),
+                    policy_version=0, actor_id=0, seq=0)
+
+
+class RecordingAIRL(AIRL):
+    """AIRL that keeps the batch it trained on and the ``done`` flags it relabelled with."""
+
+    def update(self, batch, log_prob=None):
+        self.trained_on, self.relabel_done = batch, []
+        return super().update(batch, log_prob)
+
+    def reward(self, obs, act, next_obs, done):
+        self.relabel_done.append(np.asarray(done).copy())
+        return super().reward(obs, act, next_obs, done)
+
+
+def test_done_is_terminated_in_training_and_relabelling_alike():
+    frag = fragment_with_episode_ends()
+    expert = reward_transitions(fragment_with_episode_ends(seed=1))
+    airl = RecordingAIRL(obs_dim=4, act_dim=1, config=AIRLConfig(hidden=(16,), gamma=0.9), expert=expert)
+    learner, sampler = hook_learner(airl, batch_size=16)
+    sampler.close()
+    learner.add(frag)
+    learner.update()
+    trained = airl.trained_on
+    terminated = frag.terminated.reshape(-1)
+    np.testing.assert_array_equal(trained.done, terminated)      # a truncation is not a terminal state
+    np.testing.assert_array_equal(np.concatenate(airl.relabel_done), trained.done)
+    with torch.no_grad():                                       # the f in D's logit is the reward the policy gets
+        f_trained = (airl.logits(trained) + torch.as_tensor(trained.log_probs)).numpy()
+    relabelled = np.concatenate(learner._last_rewards)
+    np.testing.assert_allclose(relabelled, f_trained, rtol=1e-5, atol=1e-6)
+    cut = frag.truncated.reshape(-1)
+    f_if_cut_were_terminal = airl.reward(trained.obs, trained.actions, trained.next_obs, terminated | cut)
+    assert np.abs(f_if_cut_were_terminal - relabelled)[cut].min() > 1e-4   # the test can tell the two apart
+
+
+@pytest.mark.parametrize("name", ["gail", "vail", "airl"])
+def test_reward_learner_checkpoint_round_trip(name):
+    from distirl.jobs.imitation import make_reward_learner
+
+    cfg = {"gail": GAILConfig(hidden=(8,), normalize_reward=True), "vail": VAILConfig(hidden=8),
+           "airl": AIRLConfig(hidden=(8,))}[name]
+    expert = reward_transitions(fragment_with_episode_ends(seed=1))
+    build = lambda seed: make_reward_learner(name, obs_dim=4, act_dim=1, discrete=False, config=cfg,   # noqa: E731
+                                             schedule=AdversarialConfig(), expert=expert, seed=seed)
+    learner, sampler = hook_learner(build(0), batch_size=16)
+    sampler.close()
+    learner.add(fragment_with_episode_ends())
+    learner.update()
+    learner.reward_learner.active = False                       # as if the permanent stop had fired
+    other, sampler = hook_learner(build(5), batch_size=16)
+    sampler.close()
+    other.load_state(learner.state())
+    t = reward_transitions(fragment_with_episode_ends(seed=2))
+    assert not other.reward_learner.active
+    np.testing.assert_array_equal(other.reward_learner.reward(t.obs, t.actions, t.next_obs, t.done),
+                                  learner.reward_learner.reward(t.obs, t.actions, t.next_obs, t.done))
 
 
 TINY = ["--serial", "--no-progress", "--set", "run.total_env_steps=4096", "--set", "learner.train_batch_size=2048",
@@ -250,7 +346,13 @@ TINY = ["--serial", "--no-progress", "--set", "run.total_env_steps=4096", "--set
 
 @pytest.mark.parametrize("job,algo", [("gail", "ppo"), ("vail", "trpo"), ("airl", "ppo")])
 def test_imitation_job_end_to_end_writes_scores(tmp_path, job, algo):
-    rc = main(["--config", "configs/gail_invertedpendulum.yaml", "--out", str(tmp_path), "--set", f"job={job}",
+    config = "configs/gail_invertedpendulum.yaml"
+    if algo != "ppo":                                   # a section the job does not use is an error
+        raw = yaml.safe_load(Path(config).read_text())
+        raw.pop("ppo")
+        config = str(tmp_path / "config.yaml")
+        Path(config).write_text(yaml.safe_dump(raw))
+    rc = main(["--config", config, "--out", str(tmp_path), "--set", f"job={job}",
                "--set", f"learner.algorithm={algo}", "--set", "run.name=t", "--set", "imitation.bc_warm_start=true",
                "--set", "bc.epochs=1", *TINY])
     assert rc == 0

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from distirl.actors.runner import make_backend
 from distirl.cli import main
 from distirl.jobs.training import resolve_config
+from distirl.nets.checkpoint import load_checkpoint
 from distirl.runs import RunFolder
 from distirl.transport.channel import TrajectorySender
 from distirl.transport.wire import Message, encode
@@ -22,7 +22,7 @@ TINY = ["--set", "run.total_env_steps=4096", "--set", "eval.episodes=2", "--set"
 SUMMARY_KEYS = {"eval_return", "env_steps", "wall_s", "env_steps_per_s", "restarts", "dropped_messages", "versions"}
 
 
-def test_run_folder_contract_and_resume(tmp_path):
+def test_run_folder_contract_and_resume(tmp_path, capsys):
     out = subprocess.run([sys.executable, "launch.py", "--config", "configs/cartpole_ppo.yaml", "--serial",
                           "--no-progress", "--out", str(tmp_path), *TINY], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -40,7 +40,7 @@ def test_run_folder_contract_and_resume(tmp_path):
     assert summary["best_eval_return"] == max(e for e, _ in evals)
     best_version = next(v for e, v in evals if e == summary["best_eval_return"])
     assert summary["best_eval_policy_version"] == best_version
-    best_ckpt = torch.load(folder / "checkpoints" / "best.pt", weights_only=False)
+    best_ckpt = load_checkpoint((folder / "checkpoints" / "best.pt").read_bytes())
     assert best_ckpt["version"] == best_version
     assert set(summary["versions"]) >= {"ray", "torch", "gymnasium", "mujoco"}
     assert summary["env_steps"] >= 4096
@@ -50,6 +50,12 @@ def test_run_folder_contract_and_resume(tmp_path):
     resumed = json.loads((folder / "summary.json").read_text())
     assert resumed["env_steps"] >= 8192
     assert resumed["policy_version"] > first_version  # versions continue from the checkpoint
+
+    last = folder / "checkpoints" / "last.pt"            # a truncated checkpoint is refused, naming the file
+    last.write_bytes(last.read_bytes()[:1000])
+    assert main(["--resume", str(folder), "--serial", "--no-progress", "--set", "run.total_env_steps=12288"]) == 2
+    err = capsys.readouterr().err
+    assert str(last) in err and "last.prev.pt" in err and "not a readable distirl checkpoint" in err
 
 
 def test_serial_worker_fault_is_restarted(tmp_path):

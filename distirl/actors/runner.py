@@ -10,9 +10,10 @@ from typing import Any, Protocol
 
 import gymnasium as gym
 
-from distirl.config import RunConfig
+from distirl.config import ConfigError, RunConfig
 from distirl.envs.make import EnvConfig, spaces_of
-from distirl.lifecycle import Interrupted, raise_on_signals, write_atomic
+from distirl.lifecycle import Interrupted, previous_path, raise_on_signals, write_atomic
+from distirl.nets.checkpoint import load_checkpoint
 from distirl.nets.policy import PolicyConfig
 from distirl.rl.admission import FragmentSpec
 from distirl.rl.learner import EvalConfig, LearnerConfig
@@ -161,6 +162,22 @@ def best_logged_eval(rows: list[dict[str, Any]]) -> tuple[float, tuple[int, int]
     return best, at
 
 
+def read_resume_checkpoint(ckpt: Path) -> bytes:
+    """The bytes of ``ckpt`` for ``--resume``, checked to load as plain data; a ConfigError names the file and
+    offers the previous checkpoint where one is kept."""
+    prev = previous_path(ckpt)
+    offer = f"; the previous checkpoint {prev} is kept: copy it over {ckpt.name} to resume from it" \
+        if prev.is_file() else ""
+    if not ckpt.is_file():
+        raise ConfigError(f"--resume: no checkpoint at {ckpt}{offer}")
+    data = ckpt.read_bytes()
+    try:
+        load_checkpoint(data, str(ckpt))
+    except ValueError as exc:
+        raise ConfigError(f"--resume: {exc}{offer}") from None
+    return data
+
+
 def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | None = None,
           progress: bool = True) -> dict[str, Any]:
     """Run updates until the step budget, the wall limit or the target return; return summary keys.
@@ -172,9 +189,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     run = cfg.run
     ckpt = folder.checkpoints / "last.pt"
     if resume is not None:
-        if not ckpt.is_file():
-            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
-        backend.load_state(ckpt.read_bytes())
+        backend.load_state(read_resume_checkpoint(ckpt))
     start = time.perf_counter()
     env_steps0 = int(folder.rows[-1]["env_steps"] or 0) if resume is not None and folder.rows else 0
     bar = _progress(run.total_env_steps, env_steps0, progress)

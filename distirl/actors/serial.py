@@ -36,7 +36,8 @@ class SerialBackend:
         while not self.learner.ready():
             if time.monotonic() > deadline:
                 raise RuntimeError(f"no fragment admitted for {self.stall_timeout_s:.0f} s: rejected "
-                                   f"{dict(self.decoder.rejected)} at the wire, {dict(self.gate.rejected)} at admission")
+                                   f"{dict(self.decoder.rejected)} at the wire, "
+                                   f"{dict(self.gate.rejected)} at admission")
             i = self._next
             self._next = (i + 1) % len(self.samplers)
             try:

@@ -10,8 +10,12 @@ that the transition came from the **expert**; the loss is BCE with expert label 
 Rewards (larger = more expert-like): ``f`` = f(s, a, s') (the shaped reward, default), ``g`` =
 g(s) (the recovered, disentangled reward), or ``softplus_f`` = log(1 + exp f) = -log(1 - D) at
 pi = 1 (always positive, like GAIL's -log D: on tasks that terminate, f and g, which take either
-sign, teach the policy to end episodes early once the discriminator wins). The policy's log-probabilities of both batches are needed
-at update time (``needs_log_probs``); the learner supplies them.
+sign, teach the policy to end episodes early once the discriminator wins). The policy's log-probabilities
+of both batches are needed at update time (``needs_log_probs``); the caller supplies them.
+
+``done`` is ``terminated``: a time-limit truncation is not a terminal state, so h(s') still counts
+there. The same flags reach f when the discriminator trains and when it relabels (see
+:mod:`distirl.irl.adversarial`).
 """
 from __future__ import annotations
 
@@ -23,7 +27,8 @@ import torch
 import torch.nn.functional as F
 
 from distirl.data.demos import Transitions
-from distirl.irl.gail import InputNormalizer, RunningScale, expert_statistics, minibatches, mlp
+from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
+from distirl.irl.gail import InputNormalizer, expert_statistics, mlp
 
 
 @dataclass(frozen=True)
@@ -69,31 +74,31 @@ def airl_loss(expert_logits: torch.Tensor, policy_logits: torch.Tensor) -> torch
             + F.binary_cross_entropy_with_logits(policy_logits, torch.zeros_like(policy_logits)))
 
 
-class AIRL:
+class AIRL(AdversarialRewardLearner):
     """AIRL discriminator with a state-only reward g(s) and shaping h(s)."""
 
     needs_log_probs = True
 
     def __init__(self, *, obs_dim: int, act_dim: int, config: AIRLConfig, expert: Transitions,
-                 discrete: bool = False, seed: int = 0) -> None:
+                 schedule: AdversarialConfig = AdversarialConfig(), discrete: bool = False, seed: int = 0) -> None:
         torch.manual_seed(seed)
+        super().__init__(expert=expert, schedule=schedule, minibatch_size=config.minibatch_size,
+                         normalize_reward=config.normalize_reward, seed=seed)
         self.config = config
         self.norm = InputNormalizer(*expert_statistics(expert), config.obs_clip)
         self.g = mlp([obs_dim, *config.hidden, 1], config.activation)
         self.h = mlp([obs_dim, *config.hidden, 1], config.activation)
         self.optimizer = torch.optim.Adam([*self.g.parameters(), *self.h.parameters()], lr=config.lr)
-        self.rng = np.random.default_rng(seed)
-        self.reward_scale = RunningScale()
 
     def f(self, obs: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> torch.Tensor:
-        """f(s, a, s') for a batch, shape (B,)."""
+        """f(s, a, s') for a batch, shape (B,); ``done`` is ``terminated``."""
         x, xn = self.norm(obs), self.norm(next_obs)
         d = torch.as_tensor(np.asarray(done, np.float32))
         return shaped_reward(self.g(x).squeeze(-1), self.h(x).squeeze(-1), self.h(xn).squeeze(-1), d,
                              self.config.gamma)
 
     @torch.no_grad()
-    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+    def raw_reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
         """f(s, a, s'), g(s) or softplus(f) (per ``reward_form``), shape (B,)."""
         if self.config.reward_form == "g":
             r = self.g(self.norm(obs)).squeeze(-1)
@@ -101,42 +106,34 @@ class AIRL:
             r = F.softplus(self.f(obs, next_obs, done))
         else:
             r = self.f(obs, next_obs, done)
-        r = r.numpy().astype(np.float32)
-        if self.config.normalize_reward:
-            self.reward_scale.update(r)
-            r = (r / (self.reward_scale.std() + 1e-8)).astype(np.float32)
-        return r
+        return r.numpy().astype(np.float32)
 
-    def _logits(self, t: Transitions) -> torch.Tensor:
+    def logits(self, t: Transitions) -> torch.Tensor:
+        """Logit of D(s, a, s') = f - log pi(a|s) for transitions with ``log_probs``, shape (B,)."""
         if t.log_probs is None:
             raise ValueError("AIRL needs the policy's log-probabilities of both batches (field 'log_probs')")
         return airl_logits(self.f(t.obs, t.next_obs, t.done), torch.as_tensor(t.log_probs, dtype=torch.float32))
 
-    def update(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
-        """One pass of BCE steps over the policy batch with equal-size expert minibatches."""
-        losses = []
-        for pi, ei in minibatches(len(policy), len(expert), self.config.minibatch_size, self.rng):
-            loss = airl_loss(self._logits(expert.take(ei)), self._logits(policy.take(pi)))
-            self.optimizer.zero_grad()
-            loss.backward()
-            self.optimizer.step()
-            losses.append(float(loss.detach()))
-        return {"disc_loss": float(np.mean(losses))} | self.evaluate(policy, expert)
+    def train_step(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+        """One BCE step, expert label 1 and policy label 0."""
+        loss = airl_loss(self.logits(expert), self.logits(policy))
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        return {"disc_loss": float(loss.detach())}
 
     @torch.no_grad()
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
         """Expert accuracy = P(D > 0.5 on expert), policy accuracy = P(D < 0.5 on policy)."""
-        return {"expert_acc": float((self._logits(expert) > 0).float().mean()),
-                "policy_acc": float((self._logits(policy) < 0).float().mean())}
+        return {"expert_acc": float((self.logits(expert) > 0).float().mean()),
+                "policy_acc": float((self.logits(policy) < 0).float().mean())}
 
-    def state(self) -> dict[str, Any]:
-        """Checkpointable state."""
-        return {"g": self.g.state_dict(), "h": self.h.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "reward_scale": vars(self.reward_scale).copy()}
+    def network_state(self) -> dict[str, Any]:
+        """g, h and their optimiser."""
+        return {"g": self.g.state_dict(), "h": self.h.state_dict(), "optimizer": self.optimizer.state_dict()}
 
-    def load_state(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state`."""
+    def load_network_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`network_state`."""
         self.g.load_state_dict(state["g"])
         self.h.load_state_dict(state["h"])
         self.optimizer.load_state_dict(state["optimizer"])
-        vars(self.reward_scale).update(state["reward_scale"])

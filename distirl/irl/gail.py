@@ -10,8 +10,8 @@ both reward forms are larger for more expert-like pairs:
     ``logit``:      r = log(1 - D(s, a)) - log D(s, a)  (= -logit D; sign-neutral, the AIRL-style form)
 Rewards are computed from the logit with log-sigmoid, so they stay finite when D saturates.
 
-No ray or zmq here: a plain object with ``reward(obs, act, next_obs, done) -> (B,)`` and
-``update(policy_batch, expert_batch) -> metrics``.
+The schedule (passes per policy batch, expert minibatches, stop rule) and relabelling are
+:class:`~distirl.irl.adversarial.AdversarialRewardLearner`'s; this module supplies D.
 """
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from distirl.data.demos import Transitions
+from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
 
 
 @dataclass(frozen=True)
@@ -99,25 +100,6 @@ def gradient_penalty(logit_fn: Any, x: torch.Tensor) -> torch.Tensor:
     return (g ** 2).sum(-1).mean()
 
 
-class RunningScale:
-    """Running variance of a scalar stream (Welford); ``scale(r) = r / sqrt(var + eps)``."""
-
-    def __init__(self) -> None:
-        self.count, self.mean, self.m2 = 0, 0.0, 0.0
-
-    def update(self, x: np.ndarray) -> None:
-        """Fold in a batch of values."""
-        for v in np.asarray(x, np.float64).reshape(-1)[:: max(1, len(x) // 4096)]:
-            self.count += 1
-            d = v - self.mean
-            self.mean += d / self.count
-            self.m2 += d * (v - self.mean)
-
-    def std(self) -> float:
-        """Running standard deviation (1 before any data)."""
-        return float(np.sqrt(self.m2 / self.count)) if self.count > 1 else 1.0
-
-
 class InputNormalizer:
     """Fixed standardisation of discriminator inputs by the expert's statistics (computed once)."""
 
@@ -144,29 +126,18 @@ def encode_actions(actions: np.ndarray, act_dim: int, discrete: bool) -> torch.T
     return a.float().reshape(len(a), act_dim)
 
 
-def minibatches(n_policy: int, n_expert: int, size: int, rng: np.random.Generator):
-    """Pairs (policy index, expert index) covering the policy batch once; expert indices drawn at random."""
-    size = size or n_policy
-    order = rng.permutation(n_policy)
-    for s in range(0, n_policy, size):
-        idx = order[s:s + size]
-        yield idx, rng.integers(0, n_expert, len(idx))
-
-
-class GAIL:
+class GAIL(AdversarialRewardLearner):
     """Discriminator D(s, a) = sigma(MLP([s_norm, a])) as a reward learner."""
 
-    needs_log_probs = False
-
     def __init__(self, *, obs_dim: int, act_dim: int, config: GAILConfig, expert: Transitions,
-                 discrete: bool = False, seed: int = 0) -> None:
+                 schedule: AdversarialConfig = AdversarialConfig(), discrete: bool = False, seed: int = 0) -> None:
         torch.manual_seed(seed)
+        super().__init__(expert=expert, schedule=schedule, minibatch_size=config.minibatch_size,
+                         normalize_reward=config.normalize_reward, seed=seed)
         self.config, self.act_dim, self.discrete = config, act_dim, discrete
         self.norm = InputNormalizer(*expert_statistics(expert), config.obs_clip)
         self.net = mlp([obs_dim + act_dim, *config.hidden, 1], config.activation)
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-        self.rng = np.random.default_rng(seed)
-        self.reward_scale = RunningScale()
 
     def inputs(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:
         """[normalised obs, action features]."""
@@ -177,34 +148,25 @@ class GAIL:
         return self.net(self.inputs(obs, act)).squeeze(-1)
 
     @torch.no_grad()
-    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+    def raw_reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
         """Imitation reward of each transition (larger = more expert-like), shape (B,)."""
-        r = gail_reward(self.logits(obs, act), self.config.reward_form).numpy().astype(np.float32)
-        if self.config.normalize_reward:
-            self.reward_scale.update(r)
-            r = (r / (self.reward_scale.std() + 1e-8)).astype(np.float32)
-        return r
+        return gail_reward(self.logits(obs, act), self.config.reward_form).numpy().astype(np.float32)
 
-    def update(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
-        """One pass of BCE gradient steps over the policy batch with equal-size expert minibatches."""
-        losses, gps = [], []
-        for pi, ei in minibatches(len(policy), len(expert), self.config.minibatch_size, self.rng):
-            lp = self.logits(policy.obs[pi], policy.actions[pi])
-            xe = self.inputs(expert.obs[ei], expert.actions[ei])
-            le = self.net(xe).squeeze(-1)
-            loss = discriminator_loss(lp, le)
-            if self.config.grad_penalty > 0:
-                gp = gradient_penalty(lambda x: self.net(x).squeeze(-1), xe)
-                loss = loss + self.config.grad_penalty * gp
-                gps.append(float(gp.detach()))
-            self.optimizer.zero_grad()
-            loss.backward()
-            self.optimizer.step()
-            losses.append(float(loss.detach()))
-        out = {"disc_loss": float(np.mean(losses))}
-        if gps:
-            out["grad_penalty"] = float(np.mean(gps))
-        return out | self.evaluate(policy, expert)
+    def train_step(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+        """One BCE gradient step (plus the gradient penalty on the expert inputs when enabled)."""
+        lp = self.logits(policy.obs, policy.actions)
+        xe = self.inputs(expert.obs, expert.actions)
+        le = self.net(xe).squeeze(-1)
+        loss = discriminator_loss(lp, le)
+        out: dict[str, float] = {}
+        if self.config.grad_penalty > 0:
+            gp = gradient_penalty(lambda x: self.net(x).squeeze(-1), xe)
+            loss = loss + self.config.grad_penalty * gp
+            out["grad_penalty"] = float(gp.detach())
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        return {"disc_loss": float(loss.detach())} | out
 
     @torch.no_grad()
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
@@ -212,13 +174,11 @@ class GAIL:
         ea, pa = accuracies(self.logits(policy.obs, policy.actions), self.logits(expert.obs, expert.actions))
         return {"expert_acc": ea, "policy_acc": pa}
 
-    def state(self) -> dict[str, Any]:
-        """Checkpointable state."""
-        return {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "reward_scale": vars(self.reward_scale).copy()}
+    def network_state(self) -> dict[str, Any]:
+        """D and its optimiser."""
+        return {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}
 
-    def load_state(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state`."""
+    def load_network_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`network_state`."""
         self.net.load_state_dict(state["net"])
         self.optimizer.load_state_dict(state["optimizer"])
-        vars(self.reward_scale).update(state["reward_scale"])

@@ -9,7 +9,8 @@ with the KL averaged over the half-half mixture of policy and expert samples, an
 gradient ascent, beta <- max(0, beta + alpha_beta (KL - I_c)), after every discriminator step and
 *kept across updates* (the seed passed beta = 0 into every call, so its beta never moved).
 Sign convention and reward forms as in :mod:`distirl.irl.gail` (D = P(policy), r = -log D or -logit);
-rewards use the encoder mean mu (no sampling noise).
+rewards use the encoder mean mu (no sampling noise). The schedule and relabelling are
+:class:`~distirl.irl.adversarial.AdversarialRewardLearner`'s.
 """
 from __future__ import annotations
 
@@ -21,8 +22,16 @@ import torch
 from torch import nn
 
 from distirl.data.demos import Transitions
-from distirl.irl.gail import (InputNormalizer, RunningScale, accuracies, discriminator_loss, encode_actions,
-                              expert_statistics, gail_reward, minibatches, mlp)
+from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
+from distirl.irl.gail import (
+    InputNormalizer,
+    accuracies,
+    discriminator_loss,
+    encode_actions,
+    expert_statistics,
+    gail_reward,
+    mlp,
+)
 
 
 @dataclass(frozen=True)
@@ -96,53 +105,47 @@ class VDB(nn.Module):
         return self.head(z).squeeze(-1), mu, logvar
 
 
-class VAIL:
+class VAIL(AdversarialRewardLearner):
     """Variational discriminator bottleneck as a reward learner; ``beta`` persists across updates."""
 
-    needs_log_probs = False
-
     def __init__(self, *, obs_dim: int, act_dim: int, config: VAILConfig, expert: Transitions,
-                 discrete: bool = False, seed: int = 0) -> None:
+                 schedule: AdversarialConfig = AdversarialConfig(), discrete: bool = False, seed: int = 0) -> None:
         torch.manual_seed(seed)
+        super().__init__(expert=expert, schedule=schedule, minibatch_size=config.minibatch_size,
+                         normalize_reward=config.normalize_reward, seed=seed)
         self.config, self.act_dim, self.discrete = config, act_dim, discrete
         self.norm = InputNormalizer(*expert_statistics(expert), config.obs_clip)
         self.net = VDB(obs_dim + act_dim, config.hidden, config.z_size)
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.lr)
         self.beta = float(config.beta_init)
-        self.rng = np.random.default_rng(seed)
-        self.reward_scale = RunningScale()
 
     def inputs(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:
         """[normalised obs, action features]."""
         return torch.cat([self.norm(obs), encode_actions(act, self.act_dim, self.discrete)], -1)
 
     @torch.no_grad()
-    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+    def raw_reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
         """Imitation reward from D(mu(s, a)), shape (B,)."""
         logits, _, _ = self.net(self.inputs(obs, act), sample=False)
-        r = gail_reward(logits, self.config.reward_form).numpy().astype(np.float32)
-        if self.config.normalize_reward:
-            self.reward_scale.update(r)
-            r = (r / (self.reward_scale.std() + 1e-8)).astype(np.float32)
-        return r
+        return gail_reward(logits, self.config.reward_form).numpy().astype(np.float32)
 
-    def update(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
-        """One pass of Lagrangian steps, each followed by the dual step on beta."""
+    def train_step(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+        """One Lagrangian step, then the dual step on beta."""
         cfg = self.config
-        losses, kls = [], []
-        for pi, ei in minibatches(len(policy), len(expert), cfg.minibatch_size, self.rng):
-            lp, mu_p, lv_p = self.net(self.inputs(policy.obs[pi], policy.actions[pi]))
-            le, mu_e, lv_e = self.net(self.inputs(expert.obs[ei], expert.actions[ei]))
-            loss, kl = bottleneck_loss(lp, le, gaussian_kl_standard(mu_p, lv_p), gaussian_kl_standard(mu_e, lv_e),
-                                       self.beta, cfg.i_c)
-            self.optimizer.zero_grad()
-            loss.backward()
-            self.optimizer.step()
-            self.beta = beta_dual_update(self.beta, float(kl), cfg.i_c, cfg.alpha_beta)
-            losses.append(float(loss.detach()))
-            kls.append(float(kl))
-        return self.evaluate(policy, expert) | {"disc_loss": float(np.mean(losses)), "kl": float(np.mean(kls)),
-                                                "beta": self.beta}
+        lp, mu_p, lv_p = self.net(self.inputs(policy.obs, policy.actions))
+        le, mu_e, lv_e = self.net(self.inputs(expert.obs, expert.actions))
+        loss, kl = bottleneck_loss(lp, le, gaussian_kl_standard(mu_p, lv_p), gaussian_kl_standard(mu_e, lv_e),
+                                   self.beta, cfg.i_c)
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        kl = float(kl.detach())
+        self.beta = beta_dual_update(self.beta, kl, cfg.i_c, cfg.alpha_beta)
+        return {"disc_loss": float(loss.detach()), "kl": kl}
+
+    def pass_metrics(self, train: dict[str, float], evaluation: dict[str, float]) -> dict[str, float]:
+        """The evaluation's accuracies, the pass's mean loss and training KL, and beta after it."""
+        return evaluation | train | {"beta": self.beta}
 
     @torch.no_grad()
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
@@ -153,14 +156,12 @@ class VAIL:
         kl = 0.5 * (gaussian_kl_standard(mu_p, lv_p).mean() + gaussian_kl_standard(mu_e, lv_e).mean())
         return {"expert_acc": ea, "policy_acc": pa, "kl": float(kl), "beta": self.beta}
 
-    def state(self) -> dict[str, Any]:
-        """Checkpointable state (beta included)."""
-        return {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(), "beta": self.beta,
-                "reward_scale": vars(self.reward_scale).copy()}
+    def network_state(self) -> dict[str, Any]:
+        """Encoder, head, optimiser and beta."""
+        return {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(), "beta": self.beta}
 
-    def load_state(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state`."""
+    def load_network_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`network_state`."""
         self.net.load_state_dict(state["net"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.beta = float(state["beta"])
-        vars(self.reward_scale).update(state["reward_scale"])

@@ -1,5 +1,6 @@
-"""Imitation jobs on the actor-learner spine: GAIL, VAIL, AIRL (reward learner on the learner,
-PPO or TRPO policy step), behavioural cloning, and recording demonstrations from a checkpoint.
+"""Imitation jobs on the actor-learner spine: GAIL, VAIL, AIRL (reward learner on the learner, its
+schedule in the ``adversarial`` section, PPO or TRPO policy step), behavioural cloning, and recording
+demonstrations from a checkpoint.
 
 Every input is validated before any actor starts: the demonstration file (fields, NaN, emptiness,
 spaces against the config's env) and an optional warm-start checkpoint (its architecture).
@@ -7,7 +8,6 @@ spaces against the config's env) and an optional warm-start checkpoint (its arch
 from __future__ import annotations
 
 import functools
-import io
 import math
 import time
 from dataclasses import dataclass, replace
@@ -16,18 +16,27 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch
 
 from distirl.actors.runner import RLJobConfig, run_rl_job
 from distirl.config import REPO_ROOT, ConfigError, RunConfig
-from distirl.data.demos import DemoError, DemoSet, Transitions, load_demos, normalized_score, random_return
-from distirl.data.demos import record_demos, save_demos
+from distirl.data.demos import (
+    DemoError,
+    DemoSet,
+    Transitions,
+    load_demos,
+    normalized_score,
+    random_return,
+    record_demos,
+    save_demos,
+)
 from distirl.envs.make import EnvConfig, make_env, spaces_of
+from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
 from distirl.irl.airl import AIRL, AIRLConfig
 from distirl.irl.bc import BC, BCConfig
 from distirl.irl.gail import GAIL, GAILConfig
 from distirl.irl.vail import VAIL, VAILConfig
 from distirl.jobs import Job
+from distirl.nets.checkpoint import load_checkpoint
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.learner import EvalConfig
 
@@ -59,6 +68,7 @@ class ImitationJobConfig(RLJobConfig):
 
     job: str = "gail"
     imitation: ImitationConfig = ImitationConfig()
+    adversarial: AdversarialConfig = AdversarialConfig()
     gail: GAILConfig = GAILConfig()
     vail: VAILConfig = VAILConfig()
     airl: AIRLConfig = AIRLConfig()
@@ -100,8 +110,7 @@ def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig) -> 
     if not p.is_file():
         raise ConfigError(f"checkpoint not found: {p}")
     try:
-        ckpt = torch.load(io.BytesIO(p.read_bytes()), weights_only=False)
-        weights = ckpt["weights"]
+        weights = load_checkpoint(p.read_bytes(), str(p))["weights"]
     except Exception as exc:  # any unreadable file is a config problem here
         raise ConfigError(f"{p}: not a distirl checkpoint ({type(exc).__name__}: {exc})") from None
     try:
@@ -112,10 +121,11 @@ def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig) -> 
 
 
 def make_reward_learner(name: str, *, obs_dim: int, act_dim: int, discrete: bool, config: Any,
-                        expert: Transitions, seed: int) -> Any:
-    """The reward learner registered as ``name`` (gail, vail, airl)."""
+                        schedule: AdversarialConfig, expert: Transitions, seed: int) -> AdversarialRewardLearner:
+    """The reward learner registered as ``name`` (gail, vail, airl), trained on ``schedule``."""
     cls = {"gail": GAIL, "vail": VAIL, "airl": AIRL}[name]
-    return cls(obs_dim=obs_dim, act_dim=act_dim, config=config, expert=expert, discrete=discrete, seed=seed)
+    return cls(obs_dim=obs_dim, act_dim=act_dim, config=config, schedule=schedule, expert=expert,
+               discrete=discrete, seed=seed)
 
 
 def init_policy(policy: ActorCritic, *, weights: dict[str, np.ndarray] | None, bc: BCConfig | None,
@@ -160,13 +170,13 @@ def run_imitation_job(cfg: ImitationJobConfig, folder: Any, ctx: Any) -> dict[st
     expert = demos.transitions()
     act_dim = int(act_space.n) if discrete else int(act_space.shape[0])
     factory = functools.partial(make_reward_learner, cfg.job, obs_dim=int(obs_space.shape[0]), act_dim=act_dim,
-                                discrete=discrete, config=getattr(cfg, cfg.job), expert=expert, seed=cfg.run.seed)
+                                discrete=discrete, config=getattr(cfg, cfg.job), schedule=cfg.adversarial,
+                                expert=expert, seed=cfg.run.seed)
     policy_init = None
     if weights is not None or cfg.imitation.bc_warm_start:
         policy_init = functools.partial(init_policy, weights=weights, seed=cfg.run.seed,
                                         bc=cfg.bc if cfg.imitation.bc_warm_start else None, expert=expert)
-    summary = run_rl_job(cfg, folder, ctx, learner_extra=dict(reward_learner=factory, expert=expert,
-                                                               policy_init=policy_init))
+    summary = run_rl_job(cfg, folder, ctx, learner_extra=dict(reward_learner=factory, policy_init=policy_init))
     summary.update(expert_return=expert_ret, random_return=rand, demo_trajectories=demos.num_trajectories,
                    demo_transitions=demos.num_transitions, demos=str(cfg.imitation.demos),
                    normalized_score=normalized_score(summary["eval_return"], rand, expert_ret),

@@ -4,16 +4,17 @@ The Ray ``LearnerWorker`` and the serial runner both drive this same object.
 """
 from __future__ import annotations
 
-import io
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 import torch
 
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, as_float32, make_env, spaces_of
+from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.gae import gae
 from distirl.rl.ppo import PPO, PPOConfig
@@ -21,16 +22,27 @@ from distirl.rl.trpo import TRPO, TRPOConfig
 from distirl.types import Batch, Fragment
 
 RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+LogProbFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 class RewardLearner(Protocol):
-    """What the learner needs from a reward learner (GAIL, VAIL, AIRL in :mod:`distirl.irl`)."""
+    """A learned reward (GAIL, VAIL, AIRL in :mod:`distirl.irl`): trained on each policy batch, then
+    asked for the rewards that replace the environment's.
+
+    ``done`` in both calls is ``terminated`` (see :func:`reward_transitions`).
+    """
 
     needs_log_probs: bool
+    """True: ``update`` needs ``batch.log_probs``, log pi(a|s) of the current policy."""
 
-    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray: ...
-    def update(self, policy: Transitions, expert: Transitions) -> dict[str, float]: ...
-    def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]: ...
+    def update(self, batch: Transitions, log_prob: LogProbFn) -> dict[str, float]:
+        """Learn from one policy batch; ``log_prob(obs, actions)`` is the current policy's (for other data)."""
+        ...
+
+    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """(B,) rewards of flat transitions."""
+        ...
+
     def state(self) -> dict[str, Any]: ...
     def load_state(self, state: dict[str, Any]) -> None: ...
 
@@ -47,20 +59,10 @@ class LearnerConfig:
     """Fragments produced more than this many versions ago are dropped and counted."""
     num_threads: int = 1
     """torch threads of the learner process."""
-    disc_updates: int = 1
-    """Reward-learner (discriminator) updates per iteration, each one pass over the policy batch."""
-    disc_stop_accuracy: float = 0.0
-    """Stop training the discriminator once both its expert and policy accuracies exceed this
-    (the seed's 0.8); 0 disables."""
-    disc_stop_permanent: bool = True
-    """True: once stopped, never train it again (the seed's rule); False: skip only the iterations
-    whose fresh batch it already classifies above the threshold."""
 
     def __post_init__(self) -> None:
         if self.train_batch_size < 1 or self.max_policy_lag < 0 or self.num_threads < 1:
             raise ValueError("learner.train_batch_size >= 1, max_policy_lag >= 0 and num_threads >= 1 are required")
-        if self.disc_updates < 0 or not 0.0 <= self.disc_stop_accuracy <= 1.0:
-            raise ValueError("learner.disc_updates >= 0 and learner.disc_stop_accuracy in [0, 1] are required")
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,17 @@ class EvalConfig:
             raise ValueError("eval.episodes and eval.every_updates must be >= 1")
 
 
+def reward_transitions(fragment: Fragment) -> Transitions:
+    """A fragment's T * M transitions, flat, as a reward learner sees them (actions as sampled).
+
+    ``done`` is ``terminated``: a time-limit truncation is not a terminal state. Training and
+    relabelling both take their ``done`` from here, so they cannot disagree.
+    """
+    f, n = fragment, fragment.num_steps
+    return Transitions(obs=f.obs.reshape(n, -1), actions=f.actions.reshape(n, *f.actions.shape[2:]),
+                       next_obs=f.next_obs.reshape(n, -1), done=f.terminated.reshape(-1))
+
+
 def fragments_to_batch(fragments: list[Fragment], policy: ActorCritic, gamma: float, lam: float,
                        reward_fn: RewardFn | None = None) -> Batch:
     """Flatten fragments into a batch with GAE advantages from the current critic.
@@ -97,9 +110,8 @@ def fragments_to_batch(fragments: list[Fragment], policy: ActorCritic, gamma: fl
             nv = policy.value(policy.normalize(flat_next)).numpy().reshape(t, m)
         rewards = f.rewards
         if reward_fn is not None:
-            flat_act = f.actions.reshape(t * m, *f.actions.shape[2:])
-            done = (f.terminated | f.truncated).reshape(-1)
-            rewards = np.asarray(reward_fn(flat_obs, flat_act, flat_next, done), np.float32).reshape(t, m)
+            tr = reward_transitions(f)
+            rewards = np.asarray(reward_fn(tr.obs, tr.actions, tr.next_obs, tr.done), np.float32).reshape(t, m)
         adv = gae(rewards, v, nv, f.terminated, f.truncated, gamma, lam)
         obs.append(flat_obs)
         acts.append(f.actions.reshape(t * m, *f.actions.shape[2:]))
@@ -115,14 +127,14 @@ class Learner:
     """Holds the policy and its optimiser; turns admitted fragments into policy versions.
 
     With a reward learner (``reward_learner``, a zero-argument factory so that it can travel to a Ray
-    actor) and ``expert`` transitions, each update first trains the reward learner on (policy batch,
-    expert data), then relabels the batch with its rewards, then takes the policy step (GAIL's order).
+    actor), each update first trains it on the policy batch, then relabels the batch with its rewards,
+    then takes the policy step (GAIL's order).
     ``policy_init(policy) -> metrics`` runs once on the fresh policy (a behavioural-cloning warm start).
     """
 
     def __init__(self, *, env: EnvConfig, policy: PolicyConfig, ppo: PPOConfig, learner: LearnerConfig,
                  evaluation: EvalConfig = EvalConfig(), seed: int = 0, trpo: TRPOConfig = TRPOConfig(),
-                 reward_learner: Callable[[], RewardLearner] | None = None, expert: Transitions | None = None,
+                 reward_learner: Callable[[], RewardLearner] | None = None,
                  policy_init: Callable[[ActorCritic], dict[str, float]] | None = None) -> None:
         torch.set_num_threads(learner.num_threads)
         torch.manual_seed(seed)
@@ -138,10 +150,6 @@ class Learner:
         self.init_metrics = policy_init(self.policy) if policy_init is not None else {}
         self._act_bounds = None if self.policy.discrete else (act_space.low, act_space.high)
         self.reward_learner = reward_learner() if reward_learner is not None else None
-        if self.reward_learner is not None and expert is None:
-            raise ValueError("a reward learner needs expert transitions")
-        self.expert = expert
-        self.disc_active = True
         self.version = 0
         self.env_steps = 0          # steps received (admitted or dropped)
         self.trained_steps = 0
@@ -172,7 +180,7 @@ class Learner:
     def update(self) -> dict[str, float]:
         """One policy update on the pending fragments; bumps the policy version."""
         fragments, self.pending, self.pending_steps = self.pending, [], 0
-        reward_metrics = self.update_reward_learner(fragments) if self.reward_learner is not None else {}
+        reward_metrics = self.train_reward_learner(fragments) if self.reward_learner is not None else {}
         for f in fragments:
             self.policy.obs_rms.update(f.obs.reshape(-1, f.obs.shape[-1]))
         self._last_rewards = []
@@ -202,40 +210,21 @@ class Learner:
         self._last_rewards.append(r)
         return r
 
-    def _with_log_probs(self, t: Transitions, raw_actions: np.ndarray) -> Transitions:
-        """``t`` with log pi(a|s) of the current policy (for reward learners that need it)."""
+    def log_prob(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """log pi(a|s) of the current policy, (B,) float32 (for reward learners that need it)."""
         with torch.no_grad():
-            dist = self.policy.distribution(self.policy.normalize(t.obs))
-            lp = self.policy.log_prob(dist, torch.as_tensor(raw_actions)).numpy().astype(np.float32)
-        return Transitions(t.obs, t.actions, t.next_obs, t.done, lp)
+            dist = self.policy.distribution(self.policy.normalize(obs))
+            return self.policy.log_prob(dist, torch.as_tensor(actions)).numpy().astype(np.float32)
 
-    def update_reward_learner(self, fragments: list[Fragment]) -> dict[str, float]:
-        """Train the reward learner on the fragments' transitions and the expert data (stop rule applied)."""
-        rl, cfg = self.reward_learner, self.config
-        raw = np.concatenate([f.actions.reshape(f.num_steps, *f.actions.shape[2:]) for f in fragments])
-        policy = Transitions(obs=np.concatenate([f.obs.reshape(f.num_steps, -1) for f in fragments]),
-                             actions=self._clip(raw),
-                             next_obs=np.concatenate([f.next_obs.reshape(f.num_steps, -1) for f in fragments]),
-                             done=np.concatenate([f.terminated.reshape(-1) for f in fragments]))
-        expert = self.expert
-        if rl.needs_log_probs:
-            policy = self._with_log_probs(policy, raw)
-            expert = self._with_log_probs(expert, expert.actions)
-        thr = cfg.disc_stop_accuracy
-        train = self.disc_active and cfg.disc_updates > 0
-        if train and thr > 0 and not cfg.disc_stop_permanent:
-            acc = rl.evaluate(policy, expert)
-            train = not (acc["expert_acc"] > thr and acc["policy_acc"] > thr)
-        out: dict[str, float] = {}
-        if train:
-            for _ in range(cfg.disc_updates):
-                out = rl.update(policy, expert)
-        else:
-            out = rl.evaluate(policy, expert)
-        if train and thr > 0 and cfg.disc_stop_permanent and out["expert_acc"] > thr and out["policy_acc"] > thr:
-            self.disc_active = False
-        out["disc_trained"] = float(train)
-        return out
+    def train_reward_learner(self, fragments: list[Fragment]) -> dict[str, float]:
+        """Train the reward learner on the fragments' transitions (actions clipped as the env saw them)."""
+        parts = [reward_transitions(f) for f in fragments]
+        obs = np.concatenate([t.obs for t in parts])
+        raw = np.concatenate([t.actions for t in parts])
+        lp = self.log_prob(obs, raw) if self.reward_learner.needs_log_probs else None
+        batch = Transitions(obs=obs, actions=self._clip(raw), next_obs=np.concatenate([t.next_obs for t in parts]),
+                            done=np.concatenate([t.done for t in parts]), log_probs=lp)
+        return self.reward_learner.update(batch, self.log_prob)
 
     def weights(self) -> dict[str, np.ndarray]:
         """Current policy weights and normaliser statistics."""
@@ -265,24 +254,21 @@ class Learner:
 
     def state(self) -> bytes:
         """Checkpoint bytes: weights, optimiser, counters."""
-        buf = io.BytesIO()
         ckpt = {"weights": self.weights(), "optimizer": self.algorithm.optimizer.state_dict(),
                 "version": self.version, "env_steps": self.env_steps, "trained_steps": self.trained_steps,
                 "episodes": self.episodes, "dropped_stale": self.dropped_stale,
                 "architecture": {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}}
         if self.reward_learner is not None:
             ckpt["reward_learner"] = self.reward_learner.state()
-            ckpt["disc_active"] = self.disc_active
-        torch.save(ckpt, buf)
-        return buf.getvalue()
+        return checkpoint_bytes(ckpt)
 
-    def load_state(self, data: bytes) -> None:
-        """Restore :meth:`state`; a checkpoint of another architecture is a ValueError naming the parameter."""
-        ckpt: dict[str, Any] = torch.load(io.BytesIO(data), weights_only=False)
+    def load_state(self, data: bytes, source: str = "checkpoint") -> None:
+        """Restore :meth:`state` (no code runs while loading); a corrupt checkpoint or one of another architecture
+        is a ValueError naming ``source`` or the parameter."""
+        ckpt: dict[str, Any] = load_checkpoint(data, source)
         self.policy.set_weights(ckpt["weights"])
         self.algorithm.optimizer.load_state_dict(ckpt["optimizer"])
         for key in ("version", "env_steps", "trained_steps", "episodes", "dropped_stale"):
             setattr(self, key, int(ckpt[key]))
         if self.reward_learner is not None and "reward_learner" in ckpt:
             self.reward_learner.load_state(ckpt["reward_learner"])
-            self.disc_active = bool(ckpt.get("disc_active", True))

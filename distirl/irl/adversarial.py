@@ -1,0 +1,190 @@
+"""The adversarial schedule shared by GAIL, VAIL and AIRL: discriminator passes per policy batch,
+expert minibatch sampling, the stop rule, and reward relabelling (after the design of imitation's
+``algorithms/adversarial/common.py``: the reward learner is apart from the RL algorithm).
+
+Per policy batch, :meth:`AdversarialRewardLearner.update` runs ``disc_updates`` passes; a pass
+walks the policy batch once in a random order, in minibatches, each paired with an equal number of
+expert transitions drawn uniformly with replacement. The stop rule looks at the discriminator's
+expert and policy accuracies. :meth:`AdversarialRewardLearner.reward` relabels transitions, optionally
+divided by a running standard deviation.
+
+``done`` means ``terminated`` (the transition ended in a terminal state; a time-limit truncation is
+not one), both in the batches the discriminator trains on and in the transitions it relabels: the
+caller builds both from the same flags.
+
+A subclass supplies the discriminator: :meth:`train_step`, :meth:`evaluate`, :meth:`raw_reward` and
+its network state.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from distirl.data.demos import Transitions
+
+LogProbFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""``log_prob(obs, actions) -> (B,)`` float32: log pi(a|s) under the current policy."""
+
+
+@dataclass(frozen=True)
+class AdversarialConfig:
+    """Discriminator schedule per policy batch (the ``adversarial`` section of an imitation job)."""
+
+    disc_updates: int = 1
+    """Discriminator passes per policy batch, each one pass of minibatch steps over it; 0 never trains it."""
+    stop_accuracy: float = 0.0
+    """Stop training the discriminator once both its expert and policy accuracies exceed this
+    (the seed's 0.8); 0 disables."""
+    stop_permanent: bool = True
+    """True: once stopped, never train it again (the seed's rule); False: skip only the batches
+    that it already classifies above the threshold."""
+
+    def __post_init__(self) -> None:
+        if self.disc_updates < 0 or not 0.0 <= self.stop_accuracy <= 1.0:
+            raise ValueError("adversarial.disc_updates >= 0 and adversarial.stop_accuracy in [0, 1] are required")
+
+
+def minibatches(n_policy: int, n_expert: int, size: int, rng: np.random.Generator
+                ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Pairs (policy index, expert index) covering the policy batch once; expert indices drawn at random.
+    ``size`` 0 is the full batch."""
+    size = size or n_policy
+    order = rng.permutation(n_policy)
+    for s in range(0, n_policy, size):
+        idx = order[s:s + size]
+        yield idx, rng.integers(0, n_expert, len(idx))
+
+
+def discriminator_wins(metrics: dict[str, float], threshold: float) -> bool:
+    """Both accuracies above ``threshold`` (the seed's stop condition)."""
+    return metrics["expert_acc"] > threshold and metrics["policy_acc"] > threshold
+
+
+def mean_metrics(steps: list[dict[str, float]]) -> dict[str, float]:
+    """Per-key mean over the minibatch steps of one pass (keys in the first step's order)."""
+    return {k: float(np.mean([s[k] for s in steps])) for k in steps[0]} if steps else {}
+
+
+def with_log_probs(t: Transitions, log_prob: LogProbFn) -> Transitions:
+    """``t`` with ``log_probs`` = log pi(a|s) of its own actions."""
+    lp = np.asarray(log_prob(t.obs, t.actions), np.float32)
+    return Transitions(t.obs, t.actions, t.next_obs, t.done, lp)
+
+
+class RunningScale:
+    """Running variance of a scalar stream (Welford); ``scale(r) = r / sqrt(var + eps)``."""
+
+    def __init__(self) -> None:
+        self.count, self.mean, self.m2 = 0, 0.0, 0.0
+
+    def update(self, x: np.ndarray) -> None:
+        """Fold in a batch of values."""
+        for v in np.asarray(x, np.float64).reshape(-1)[:: max(1, len(x) // 4096)]:
+            self.count += 1
+            d = v - self.mean
+            self.mean += d / self.count
+            self.m2 += d * (v - self.mean)
+
+    def std(self) -> float:
+        """Running standard deviation (1 before any data)."""
+        return float(np.sqrt(self.m2 / self.count)) if self.count > 1 else 1.0
+
+
+class AdversarialRewardLearner(ABC):
+    """A discriminator trained against expert data on each policy batch, and the reward it gives."""
+
+    needs_log_probs: bool = False
+    """True: :meth:`update` needs ``batch.log_probs`` and a ``log_prob`` function for the expert data."""
+
+    def __init__(self, *, expert: Transitions, schedule: AdversarialConfig, minibatch_size: int,
+                 normalize_reward: bool, seed: int) -> None:
+        if len(expert) == 0:
+            raise ValueError("an adversarial reward learner needs at least one expert transition")
+        self.expert, self.schedule = expert, schedule
+        self.minibatch_size, self.normalize_reward = minibatch_size, normalize_reward
+        self.rng = np.random.default_rng(seed)
+        self.reward_scale = RunningScale()
+        self.active = True          # False once the permanent stop rule has fired
+
+    @abstractmethod
+    def train_step(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+        """One gradient step on a policy and an expert minibatch; per-step metrics (``disc_loss`` first)."""
+
+    @abstractmethod
+    def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+        """Metrics of the current discriminator, ``expert_acc`` and ``policy_acc`` included."""
+
+    @abstractmethod
+    def raw_reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Unnormalised reward of each transition (larger = more expert-like), (B,) float32."""
+
+    @abstractmethod
+    def network_state(self) -> dict[str, Any]:
+        """Networks and optimiser state."""
+
+    @abstractmethod
+    def load_network_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`network_state`."""
+
+    def pass_metrics(self, train: dict[str, float], evaluation: dict[str, float]) -> dict[str, float]:
+        """Metrics of one pass from its mean step metrics and the evaluation after it."""
+        return train | evaluation
+
+    def train_pass(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+        """One pass of minibatch steps over the policy batch, expert minibatches of equal size."""
+        steps = [self.train_step(policy.take(pi), expert.take(ei))
+                 for pi, ei in minibatches(len(policy), len(expert), self.minibatch_size, self.rng)]
+        return self.pass_metrics(mean_metrics(steps), self.evaluate(policy, expert))
+
+    def expert_batch(self, log_prob: LogProbFn | None) -> Transitions:
+        """The expert transitions, with the current policy's log-probabilities when they are needed."""
+        if not self.needs_log_probs:
+            return self.expert
+        if log_prob is None:
+            raise ValueError(f"{type(self).__name__} needs log_prob(obs, actions) for the expert's log_probs")
+        return with_log_probs(self.expert, log_prob)
+
+    def update(self, batch: Transitions, log_prob: LogProbFn | None = None) -> dict[str, float]:
+        """Train on one policy batch per the schedule (stop rule applied); metrics with ``disc_trained``."""
+        if self.needs_log_probs and batch.log_probs is None:
+            raise ValueError(f"{type(self).__name__} needs the policy's log-probabilities of the batch "
+                             "(field 'log_probs')")
+        expert = self.expert_batch(log_prob)
+        cfg, thr = self.schedule, self.schedule.stop_accuracy
+        train = self.active and cfg.disc_updates > 0
+        if train and thr > 0 and not cfg.stop_permanent:
+            train = not discriminator_wins(self.evaluate(batch, expert), thr)
+        out: dict[str, float] = {}
+        if train:
+            for _ in range(cfg.disc_updates):
+                out = self.train_pass(batch, expert)
+        else:
+            out = self.evaluate(batch, expert)
+        if train and thr > 0 and cfg.stop_permanent and discriminator_wins(out, thr):
+            self.active = False
+        out["disc_trained"] = float(train)
+        return out
+
+    @torch.no_grad()
+    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Relabelled reward of each transition, (B,) float32; ``done`` is ``terminated``."""
+        r = np.asarray(self.raw_reward(obs, act, next_obs, done), np.float32)
+        if self.normalize_reward:
+            self.reward_scale.update(r)
+            r = (r / (self.reward_scale.std() + 1e-8)).astype(np.float32)
+        return r
+
+    def state(self) -> dict[str, Any]:
+        """Checkpointable state: networks, reward scale, whether the stop rule has fired."""
+        return self.network_state() | {"reward_scale": vars(self.reward_scale).copy(), "active": self.active}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state`."""
+        self.load_network_state(state)
+        vars(self.reward_scale).update(state["reward_scale"])
+        self.active = bool(state.get("active", True))
