@@ -37,7 +37,7 @@ def test_tabular_job_recovers_a_useful_reward_and_figures_recompute(tmp_path, co
     mdp = TabularMDP.load(str(folder / "mdp.npz"))
     reward = np.load(folder / "reward.npy")
     assert reward.shape == (mdp.n_states,) == (summary["n_states"],) and np.all(np.isfinite(reward))
-    assert summary["status"] == "ok"
+    assert summary["fit_status"] == "ok" and summary["status"] == "completed"
     # anyone can recompute the figures from the saved arrays
     again = expected_value_difference(mdp, mdp.true_reward, reward)
     assert again["evd"] == pytest.approx(summary["evd"], abs=1e-9)
@@ -78,7 +78,7 @@ def test_app_job_on_objectworld_matches_the_expert_features(tmp_path, expert_mu)
     folder = next((tmp_path / "out").iterdir())
     summary = json.loads((folder / "summary.json").read_text())
     # converged within the 20 steps: a mixture of the learners matches mu_E to within epsilon
-    assert summary["status"] == "converged" and 1 <= summary["iterations"] <= 20
+    assert summary["fit_status"] == "converged" and 1 <= summary["iterations"] <= 20
     assert summary["t"] <= 0.001 and summary["feature_match_error"] <= 0.001
     assert summary["rl_steps"] == summary["iterations"] - 1
 

@@ -227,7 +227,7 @@ def run_tabular(cfg: Any, folder: Any) -> dict[str, Any]:
         "evd": metrics["evd"], "evd_relative": metrics["evd_relative"],
         "reward_correlation": metrics["reward_correlation"], "optimal_value": metrics["optimal_value"],
         "n_demos": cfg.demos.n_demos, "learn_s": learn_s,
-        "status": res.status, "n_states": mdp.n_states, "n_features": mdp.n_features,
+        "fit_status": res.status, "n_states": mdp.n_states, "n_features": mdp.n_features,
     }
     summary.update(res.summary)
     if cfg.curve.demo_counts:
@@ -301,7 +301,7 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
     summary = {"true_return": float(returns.mean()), "true_return_std": float(returns.std()),
                "eval_episodes": int(m.eval_episodes), "expert_return": float(expert.mean()),
                "n_demos": int(raw.shape[0]), "model_s": model_s, "learn_s": learn_s, "eval_s": eval_s,
-               "model_transitions": int(counts.sum()), "status": res.status,
+               "model_transitions": int(counts.sum()), "fit_status": res.status,
                "evd": None, "evd_relative": None, "reward_correlation": None, **extra}
     summary.update(res.summary)
     return summary

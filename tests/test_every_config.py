@@ -1,0 +1,56 @@
+"""Every shipped config runs end to end for a few steps and its summary.json carries the run contract's keys."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from distirl.config import REPO_ROOT, load_yaml
+from distirl.jobs import JobContext
+from distirl.jobs.training import run_training
+from distirl.runs import CONTRACT_KEYS
+
+CONFIGS = sorted((REPO_ROOT / "configs").glob("*.yaml"))
+
+POLICY = ["run.total_env_steps=1", "learner.train_batch_size=256", "env.num_envs=2", "rollout.fragment_length=64",
+          "eval.episodes=1", "eval.every_updates=1000"]
+SMOKE = {
+    "ppo": POLICY, "trpo": POLICY, "gail": POLICY, "vail": POLICY, "airl": POLICY,
+    "bc": ["bc.epochs=1", "eval.episodes=1"],
+    "easy21_qlearning": ["train.episodes=2000", "train.eval_every=1000"],
+    "easy21_mc": ["train.episodes=2000", "train.eval_every=1000"],
+    "easy21_sarsa_lambda": ["train.episodes=2000", "train.eval_every=1000"],
+    "mpc": ["env.max_episode_steps=20", "model.hidden=16", "model.epochs=1", "planner.horizon=3",
+            "planner.budget=20", "planner.population=10", "train.random_episodes=1", "train.iterations=1",
+            "train.eval_episodes=1", "train.heldout_episodes=1"],
+    "irl_mountaincar": ["mountaincar.samples_per_cell=2", "mountaincar.eval_episodes=2", "mountaincar.mc_rollouts=2"],
+}
+
+
+def smoke_overrides(path: Path) -> list[str]:
+    """Overrides that make the config's job run for a few steps (its own settings otherwise)."""
+    data = load_yaml(path)
+    job = data["job"]
+    if job.startswith("irl_") and data.get("env", {}).get("kind") == "mountaincar":
+        job = "irl_mountaincar"
+    sets = list(SMOKE.get(job, []))
+    if data.get("planner", {}).get("knots"):
+        sets.append("planner.knots=2")
+    if job == "mpc" and data.get("model", {}).get("history"):
+        sets.append("model.history=1")
+    if "curve" in data:
+        sets += ["curve.demo_counts=[4]", "curve.seeds=1"]
+    return sets
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
+def test_every_shipped_config_runs_and_keeps_the_run_contract(tmp_path, path):
+    folder = run_training(path, smoke_overrides(path) + ["run.name=smoke"], out=tmp_path,
+                          ctx=JobContext(serial=True, progress=False))
+    summary = json.loads((folder / "summary.json").read_text())
+    missing = [k for k in CONTRACT_KEYS if k not in summary]
+    assert not missing, f"{path.name}: summary.json lacks {missing}"
+    assert summary["status"] == "completed" and summary["git"]["commit"]
+    assert (folder / "config.yaml").is_file() and (folder / "metrics.csv").is_file()
