@@ -99,6 +99,8 @@ def test_job_context_keeps_an_explicit_worker_count():
     ("configs/trpo_qube.yaml", "ppo.gamma=0.5", "ppo", "learner.algorithm: ppo"),
     ("configs/expert_hopper.yaml", "trpo.max_kl=0.02", "trpo", "learner.algorithm: trpo"),
     ("configs/mpc_pendulum.yaml", "planner.sa.t0_scale=2.0", "planner.sa", "planner.optimizer: sa"),
+    ("configs/gail_hopper.yaml", "vail.i_c=0.3", "vail", "job: vail"),
+    ("configs/irl_maxent_gridworld.yaml", "mountaincar.horizon=50", "mountaincar", "env.kind: mountaincar"),
 ])
 def test_a_section_the_job_does_not_use_is_an_error(config, override, section, needs):
     with pytest.raises(ConfigError) as info:

@@ -74,6 +74,11 @@ class ImitationJobConfig(RLJobConfig):
     airl: AIRLConfig = AIRLConfig()
     bc: BCConfig = BCConfig()
 
+    def unused_sections(self) -> dict[str, str]:
+        """The policy optimiser ``learner.algorithm`` does not pick and the reward learners the job is not."""
+        return super().unused_sections() | {name: f"job: {name}" for name in ("gail", "vail", "airl")
+                                            if name != self.job}
+
 
 @dataclass(frozen=True)
 class BCJobConfig:

@@ -128,6 +128,10 @@ class _Base:
     mountaincar: MountainCarSection = field(default_factory=MountainCarSection)
     """MountainCar settings."""
 
+    def unused_sections(self) -> dict[str, str]:
+        """The MountainCar settings, unless the world is MountainCar."""
+        return {} if self.env.kind == "mountaincar" else {"mountaincar": "env.kind: mountaincar"}
+
 
 @dataclass(frozen=True)
 class LinearJobConfig(_Base):
