@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from distirl import hardware
+from distirl.planning import dynamics as D
 from distirl.planning import inference as I
 from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
 
@@ -71,6 +72,7 @@ def test_fused_probe_refuses_a_failing_kernel(monkeypatch, caplog, kernel):
 
 
 def test_a_failing_bfloat16_module_falls_back_to_float32(monkeypatch):
+    monkeypatch.setattr(D, "native_bfloat16", lambda: True)
     monkeypatch.setattr(I, "module_works", lambda dt, sz: False)
     m32, m16 = _small_model(2), _small_model(2, predict_dtype="bfloat16")
     m16.set_weights(m32.get_weights(), version=1)
@@ -92,7 +94,21 @@ def test_probes_agree_with_the_plain_product():
             assert float((got - want).abs().max()) <= 0.05 * float(want.abs().max())
 
 
-def test_bfloat16_prediction_follows_float32():
+def test_bfloat16_is_used_only_where_the_cpu_has_it(monkeypatch, caplog):
+    monkeypatch.setattr(D, "native_bfloat16", lambda: False)
+    monkeypatch.setattr(I, "_warned", set())
+    m32, m16 = _small_model(2), _small_model(2, predict_dtype="bfloat16")
+    m16.set_weights(m32.get_weights(), version=1)
+    with caplog.at_level("WARNING", logger=I.__name__):
+        assert m16.predict_path == m32.predict_path and m16.predict_path.endswith("-float32")
+    assert any("no native bfloat16" in r.message for r in caplog.records)
+    monkeypatch.setattr(D, "native_bfloat16", lambda: True)
+    m16.set_weights(m32.get_weights(), version=2)              # a fresh prediction copy
+    assert m16.predict_path.endswith("-bf16")
+
+
+def test_bfloat16_prediction_follows_float32(monkeypatch):
+    monkeypatch.setattr(D, "native_bfloat16", lambda: True)    # the bfloat16 copy, emulated where need be
     m32, m16 = _small_model(2), _small_model(2, predict_dtype="bfloat16")
     m16.set_weights(m32.get_weights(), version=1)
     rng = np.random.default_rng(11)

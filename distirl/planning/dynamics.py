@@ -18,7 +18,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from distirl.planning.inference import PREDICT_DTYPES, InferenceMLP
+from distirl.hardware import native_bfloat16
+from distirl.planning.inference import PREDICT_DTYPES, InferenceMLP, warn_once
 
 
 @dataclass(frozen=True)
@@ -41,9 +42,10 @@ class DynamicsConfig:
     """Adam weight decay."""
     predict_dtype: str = "float32"
     """Number type of predictions (planning and the error figures): ``float32``, or ``bfloat16`` (a bfloat16 copy
-    of the network; native on CPUs with AVX-512 BF16 or AMX, emulated and slower than float32 elsewhere; the state
-    update ``s + delta`` stays float32). Training is always float32. Where a path fails its probe on this CPU,
-    prediction falls back to one that passes (:mod:`distirl.planning.inference`; ``predict_path`` says which)."""
+    of the network, on CPUs with native bfloat16 (AVX-512 BF16 or AMX); elsewhere, where it would be emulated and
+    far slower, float32 is used and the log says so; the state update ``s + delta`` stays float32). Training is
+    always float32. Where a path fails its probe on this CPU, prediction falls back to one that passes
+    (:mod:`distirl.planning.inference`; ``predict_path`` says which)."""
     history: int = 0
     """Past observations and actions in the model's input (0: ``(o_t, a_t)`` only)."""
 
@@ -122,6 +124,18 @@ class EnsembleMLP(nn.Module):
         return x
 
 
+def prediction_dtype(name: str) -> torch.dtype:
+    """The number type predictions use for ``model.predict_dtype``: bfloat16 only where the CPU has it natively
+    (emulated bfloat16 scored 41x fewer candidates per second than float32 on an AVX2-only AMD EPYC), float32
+    otherwise, said once in the log."""
+    dtype = PREDICT_DTYPES[name]
+    if dtype == torch.bfloat16 and not native_bfloat16():
+        warn_once("model.predict_dtype=bfloat16: this CPU has no native bfloat16 (no avx512_bf16 or amx_bf16), "
+                  "where it is emulated and far slower; predicting in float32")
+        return torch.float32
+    return dtype
+
+
 class DynamicsModel:
     """``o' = o + delta``, ``delta`` from K MLPs on normalised ``(z, a)``; numpy in, numpy out (float32).
 
@@ -188,7 +202,7 @@ class DynamicsModel:
     # ----- prediction ---------------------------------------------------------------------------
     def _inference_net(self) -> InferenceMLP:
         if self._predict_net is None:
-            self._predict_net = InferenceMLP(self.net, PREDICT_DTYPES[self.config.predict_dtype])
+            self._predict_net = InferenceMLP(self.net, prediction_dtype(self.config.predict_dtype))
         return self._predict_net
 
     @property

@@ -97,7 +97,8 @@ def module_works(dtype: torch.dtype, sizes: tuple[int, ...]) -> bool:
 _warned: set[str] = set()
 
 
-def _warn_once(message: str) -> None:
+def warn_once(message: str) -> None:
+    """Log ``message`` as a warning the first time only (per process)."""
     if message not in _warned:
         _warned.add(message)
         log.warning(message)
@@ -108,14 +109,14 @@ def choose_path(dtype: torch.dtype, sizes: tuple[int, ...]) -> tuple[torch.dtype
     in ``dtype``: the fastest path whose probe passes; each fallback is logged once per process."""
     used = dtype
     if dtype != torch.float32 and not module_works(dtype, sizes):
-        _warn_once(f"prediction in {DTYPE_TAGS[dtype]} fails its probe on this CPU; predicting in float32")
+        warn_once(f"prediction in {DTYPE_TAGS[dtype]} fails its probe on this CPU; predicting in float32")
         used = torch.float32
     fused = fused_linear_works(used, sizes)
     if not fused:
-        _warn_once(f"oneDNN's fused linear in {DTYPE_TAGS[used]} fails its probe on this CPU (layers {sizes}); "
+        warn_once(f"oneDNN's fused linear in {DTYPE_TAGS[used]} fails its probe on this CPU (layers {sizes}); "
                    "predicting through batched matrix products")
     if used == torch.bfloat16 and not native_bfloat16():
-        _warn_once("this CPU has no native bfloat16 (no avx512_bf16 or amx_bf16): bfloat16 prediction is "
+        warn_once("this CPU has no native bfloat16 (no avx512_bf16 or amx_bf16): bfloat16 prediction is "
                    "emulated, and slower than float32")
     return used, fused
 
