@@ -1,6 +1,7 @@
 """Wire codec and ZeroMQ channel: exact round trips, fuzzed rejection, bounded queues."""
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import msgpack
@@ -245,3 +246,44 @@ def test_a_frame_over_the_limit_is_refused_before_it_is_buffered():
 def test_message_limit_is_derived_from_the_expected_size_unless_configured():
     assert message_limit(TransportConfig(), 1000) == 4 * 1000 + 64 * 1024
     assert message_limit(TransportConfig(max_message_bytes=123), 1000) == 123
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("VmRSS")) / 1024
+
+
+@pytest.mark.slow
+def test_a_stalled_receiver_blocks_the_sender_without_growing_memory_or_losing_data():
+    import threading
+
+    cfg = TransportConfig(send_timeout_ms=30_000)
+    receiver = TrajectoryReceiver(config=cfg)
+    sender = TrajectorySender(receiver.endpoint, cfg)
+    template = make_fragment(t=64, m=8, obs_dim=64)                 # about 0.3 MB a message
+    sent: list[int] = []
+
+    def push() -> None:
+        for seq in range(400):
+            sender.send(dataclasses.replace(template, seq=seq))
+            sent.append(seq)
+
+    try:
+        before = _rss_mb()
+        pusher = threading.Thread(target=push, daemon=True)
+        pusher.start()
+        time.sleep(8.0)                                               # the receiver stalls
+        stalled_at, during = len(sent), _rss_mb()
+        print(f"stalled after {stalled_at} messages, RSS +{during - before:.1f} MB")
+        assert stalled_at < 60 and during - before < 50, (stalled_at, during - before)   # blocked, not buffering
+        got = []
+        deadline = time.time() + 60
+        while len(got) < 400 and time.time() < deadline:
+            frag = receiver.recv(500)
+            if frag is not None:
+                got.append(frag.seq)
+        pusher.join(timeout=10)
+        assert got == list(range(400))                                # nothing lost, nothing duplicated, in order
+    finally:
+        sender.close()
+        receiver.close()
