@@ -35,8 +35,9 @@ def train_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=positive_int, help="number of rollout workers (overrides the config)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set run.seed=3 (repeatable)")
-    p.add_argument("--address", help="join a running Ray cluster ('auto' for the local one)")
-    p.add_argument("--out", help="parent folder for the run folder (default: runs/)")
+    p.add_argument("--address", help="join a Ray cluster: HOST:PORT, or 'auto' for $RAY_ADDRESS or the one "
+                                     "`ray start` began here (default: a private instance)")
+    p.add_argument("--out", help="parent folder for the run folder (default: runs/, under $DISTIRL_RUNS if set)")
     p.add_argument("--serial", action="store_true", help="run every actor in this process, no Ray")
     p.add_argument("--resume", help="continue the run in this folder from its last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no live progress bar")
@@ -47,7 +48,7 @@ def sweep_parser() -> argparse.ArgumentParser:
     """Arguments of ``launch.py sweep``."""
     p = argparse.ArgumentParser(prog="launch.py sweep", description="Ray Tune sweep over a training config.")
     p.add_argument("file", help="sweep YAML (see configs/sweeps/)")
-    p.add_argument("--address", help="join a running Ray cluster ('auto' for the local one)")
+    p.add_argument("--address", help="join a Ray cluster: HOST:PORT, or 'auto' (see launch.py --help)")
     p.add_argument("--out", help="parent folder of the sweep folder (overrides the file's 'out')")
     p.add_argument("--name", help="sweep folder name (overrides the file's 'name')")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

@@ -39,7 +39,8 @@ class RunConfig:
     total_env_steps: int = 100_000
     """Environment-step budget (episodes for tabular jobs are derived by the job itself)."""
     out: str = "runs"
-    """Parent folder of run folders."""
+    """Parent folder of run folders: an absolute path, or a relative one resolved against ``$DISTIRL_RUNS`` when that
+    is set, else against the current directory (refused inside Ray's temporary copy of a job's working directory)."""
     checkpoint_every: int = 10
     """Write a checkpoint every this many learner updates (and always on exit)."""
     max_wall_s: float = 0.0

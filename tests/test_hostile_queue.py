@@ -57,11 +57,11 @@ def test_poison_and_strangers_are_kept_out_while_training_goes_on(ray_session):
         pusher.start()
         metrics = []
         t_end = time.monotonic() + 120
-        while (pusher.is_alive() or len(metrics) < 3) and time.monotonic() < t_end:
+        while (pusher.is_alive() or len(metrics) < 3 or metrics[-1]["dropped_messages"] < sent) \
+                and time.monotonic() < t_end:
             metrics.append(backend.train_step())            # the learner drains the queue as it trains
             backend.broadcast()
         pusher.join(timeout=10)
-        metrics.append(backend.train_step())
         last = metrics[-1]
         assert not pusher.is_alive() and last["policy_version"] == 2 + len(metrics)     # training went on
         assert all(m["mean_policy_lag"] >= 0 for m in metrics)  # nothing from the future trained the policy

@@ -109,7 +109,7 @@ class RayCollector:
                  model_config: DynamicsConfig, planner: PlannerConfig, lower: np.ndarray, upper: np.ndarray,
                  cpus: float = 1.0, address: str | None = None, transport: TransportConfig = TransportConfig(),
                  timeout_s: float = 3600.0) -> None:
-        from distirl.actors.ray_backend import ensure_ray
+        from distirl.actors.cluster import ensure_ray
 
         if num_workers < 1:
             raise ValueError(f"actors.rollout_workers must be >= 1 for a Ray collector, got {num_workers}")

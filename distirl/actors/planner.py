@@ -80,7 +80,7 @@ class PlannerPool:
     def __init__(self, *, num_planners: int, mode: str, env: str, env_kwargs: dict[str, Any],
                  model_config: DynamicsConfig, planner: PlannerConfig, lower: np.ndarray, upper: np.ndarray,
                  state_dim: int, action_dim: int, seed: int, cpus: float = 1.0, address: str | None = None) -> None:
-        from distirl.actors.ray_backend import ensure_ray
+        from distirl.actors.cluster import ensure_ray
 
         if num_planners < 1:
             raise ValueError(f"actors.num_planners must be >= 1 for a pool, got {num_planners}")

@@ -1,34 +1,23 @@
-"""Ray backend: N restartable RolloutWorkers PUSH to one LearnerWorker over ZeroMQ."""
+"""Ray backend: N restartable RolloutWorkers PUSH to one LearnerWorker over ZeroMQ (placed by
+:mod:`distirl.actors.cluster`)."""
 from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 from typing import Any
 
 import ray
 from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError, RayTaskError
 
+from distirl.actors.cluster import describe_request, ensure_ray, fit_bundle, pinned, trial_bundle_cpus, wait_placed
 from distirl.actors.learner_worker import LearnerWorker
 from distirl.actors.rollout_worker import RolloutWorker
+from distirl.config import ConfigError
 from distirl.rl.admission import SEQ_STRIDE, FragmentSpec
 from distirl.transport.channel import TransportConfig
 
 log = logging.getLogger(__name__)
-
-
-def ensure_ray(address: str | None) -> None:
-    """Join ``address`` (``auto`` or host:port) or, for None or ``local``, start a local instance."""
-    if ray.is_initialized():
-        return
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    if address and address != "local":
-        ray.init(address=address, log_to_driver=True)
-    else:
-        # address="local" always starts a new instance, even when a `ray start` cluster is running
-        ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=True)
-
 
 class RayBackend:
     """Owns the actors; restarts are Ray's (``max_restarts``), re-joining the stream is ours."""
@@ -39,17 +28,39 @@ class RayBackend:
                  address: str | None = None, fragments_per_version: int = 0, lookahead: int = 1) -> None:
         ensure_ray(address)
         self.multi_node = len([n for n in ray.nodes() if n.get("Alive")]) > 1
-        self.learner = LearnerWorker.options(num_cpus=learner_cpus).remote(
+        n = len(sampler_kwargs)
+        bundles = trial_bundle_cpus(n)
+        if bundles is None:  # a plain run: ask what the config says (workers default to a share of the cluster)
+            total = ray.cluster_resources().get("CPU", 1.0)
+            if worker_cpus <= 0:
+                worker_cpus = min(1.0, total / max(1, n))
+            cpus = [learner_cpus] + [worker_cpus] * n
+            if sum(cpus) > total + 1e-9:
+                raise ConfigError(f"this run asks for {describe_request(cpus)}, but the Ray cluster has {total:g} "
+                                  "CPUs in all: lower workers.worker_cpus, workers.learner_cpus or --workers")
+            where: list[dict[str, Any]] = [{} for _ in cpus]
+        else:  # a sweep trial: each actor in its own bundle of the trial's placement group, asking no more than it
+            cpus = [fit_bundle(learner_cpus, bundles[1])] + [fit_bundle(worker_cpus, b) for b in bundles[2:]]
+            where = [{"scheduling_strategy": pinned(i + 1)} for i in range(n + 1)]
+        names = ["the learner"] + [f"rollout worker {i}" for i in range(n)]
+        asked = describe_request(cpus)
+        self.learner = LearnerWorker.options(num_cpus=cpus[0], **where[0]).remote(
             learner_kwargs=learner_kwargs, transport=transport, multi_node=self.multi_node, spec=spec)
-        self.endpoint = ray.get(self.learner.endpoint.remote())
-        if worker_cpus <= 0:
-            worker_cpus = min(1.0, ray.cluster_resources().get("CPU", 1.0) / max(1, len(sampler_kwargs)))
-        self.workers = [
-            RolloutWorker.options(num_cpus=worker_cpus, max_restarts=max_restarts, max_task_retries=0).remote(
-                transport=transport, endpoint=self.endpoint, fragments_per_version=fragments_per_version,
-                lookahead=lookahead, **kw)
-            for kw in sampler_kwargs
-        ]
+        self.workers: list[Any] = []
+        try:
+            self.endpoint = wait_placed([self.learner], [self.learner.endpoint.remote()], names[:1], asked=asked)[0]
+            self.workers = [
+                RolloutWorker.options(num_cpus=cpus[i + 1], max_restarts=max_restarts, max_task_retries=0,
+                                      **where[i + 1]).remote(
+                    transport=transport, endpoint=self.endpoint, fragments_per_version=fragments_per_version,
+                    lookahead=lookahead, **kw)
+                for i, kw in enumerate(sampler_kwargs)
+            ]
+            wait_placed(self.workers, [w.ping.remote() for w in self.workers], names[1:], asked=asked)
+        except BaseException:
+            for actor in [self.learner, *self.workers]:
+                ray.kill(actor)
+            raise
         self.fragments_per_version = fragments_per_version
         self.max_restarts = max_restarts
         self.restarts = 0

@@ -13,6 +13,7 @@ import ray
 from distirl.envs.make import EnvConfig
 from distirl.nets.policy import PolicyConfig
 from distirl.rl.rollout import RolloutConfig, Sampler
+from distirl.transport.auth import Endpoint
 from distirl.transport.channel import TrajectorySender, TransportConfig
 
 
@@ -34,9 +35,12 @@ class RolloutWorker:
         seed = seed + (7919 if restarted else 0)
         self.sampler = Sampler(env=env, policy=policy, rollout=rollout, actor_id=actor_id, seed=seed,
                                fail_at_step=-1 if restarted else fail_at_step)
+        self.transport = transport
         self.sender = TrajectorySender(endpoint, transport)
         self.restarted = restarted
         self._pending: tuple[int, Any] | None = None
+        self._pending_endpoint: Endpoint | None = None
+        self._sent = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._new_weights = threading.Event()
@@ -61,11 +65,15 @@ class RolloutWorker:
         while not self._stop.is_set() and (max_fragments < 0 or sent < max_fragments):
             with self._lock:
                 pending, self._pending = self._pending, None
+                endpoint, self._pending_endpoint = self._pending_endpoint, None
+            if endpoint is not None:
+                self.sender.close()
+                self.sender = TrajectorySender(endpoint, self.transport)
             if pending is not None:
                 self.sampler.set_weights(*pending)
                 if self._first_version is None:
                     self._first_version = pending[0]
-            if not self._may_send(sent):
+            if not self._may_send(self._sent):
                 self._new_weights.wait(0.5)
                 self._new_weights.clear()
                 continue
@@ -76,6 +84,7 @@ class RolloutWorker:
             self.send_s += time.perf_counter() - t1
             self.sample_s += t1 - t0
             sent += 1
+            self._sent += 1
         return self.stats()
 
     def _may_send(self, sent: int) -> bool:
@@ -90,6 +99,14 @@ class RolloutWorker:
             return False
         versions = self.sampler.policy_version - self._first_version + 1 + self.lookahead + self._grants
         return sent < self.fragments_per_version * versions
+
+    def connect(self, endpoint: Endpoint, version: int) -> None:
+        """Send to a new learner (a restarted one) from the next fragment on; the credit rule starts again at
+        ``version``, the restored learner's."""
+        with self._lock:
+            self._pending_endpoint = endpoint
+            self._first_version, self._sent, self._grants = version, 0, 0
+        self._new_weights.set()
 
     def grant(self) -> None:
         """One more share of credit: the learner waited and admitted nothing (rejected or stale data used it)."""

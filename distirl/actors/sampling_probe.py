@@ -5,8 +5,8 @@ from typing import Any
 
 import ray
 
+from distirl.actors.cluster import ensure_ray
 from distirl.actors.learner_worker import LearnerWorker
-from distirl.actors.ray_backend import ensure_ray
 from distirl.actors.rollout_worker import RolloutWorker
 from distirl.actors.runner import backend_kwargs, fragment_spec
 

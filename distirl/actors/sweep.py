@@ -4,15 +4,17 @@ A sweep YAML names a base training config, the dotted keys to sweep (a list or `
 is a grid; ``{uniform|loguniform|quniform|randint|randn|choice: [...]}`` a distribution), the
 metric and mode, ``num_samples`` and optionally a Tune search algorithm by name. Each trial runs
 the job through the same code path as ``launch.py`` (``distirl.jobs.training.run_training``) into
-``<out>/<name>/trials/<trial id>/``; the sweep writes ``trials.csv``, ``heatmap.png`` and
-``best.json`` beside them.
+``<out>/<name>/trials/<trial id>/``, inside a placement group with one bundle for its driver and one per actor
+the job starts (learner, rollout workers, planners), so trials run as many at once as the cluster fits; the sweep
+writes ``trials.csv``, ``heatmap.png``, ``best.json`` (and ``scaling.png`` for a ``scaling`` key) beside them.
 """
 from __future__ import annotations
 
 import csv
+import functools
+import itertools
 import json
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -27,6 +29,12 @@ TrainFn = Callable[..., Path]
 """``train(config, overrides, out=folder) -> run folder`` (the jobs layer's ``run_training``)."""
 ResolveFn = Callable[[Path, list[str]], Any]
 """``resolve(config, overrides)``: raises ConfigError on a bad trial config."""
+BundlesFn = Callable[[Path, list[str]], list[tuple[str, float]]]
+"""``bundles(config, overrides) -> [(actor, CPUs), ...]``: the actors a trial starts, after its driver."""
+OutFn = Callable[[str], Path]
+"""``out_dir(out) -> folder``: where a sweep's ``out`` (absolute or relative) puts the sweep folder."""
+MAX_FIT_CHECKS = 512
+"""Trial configs checked against the cluster before the sweep starts (the grid, or each key's values alone)."""
 
 DISTRIBUTIONS = {"uniform": 2, "loguniform": 2, "quniform": 3, "randint": 2, "randn": 2, "choice": None}
 BASIC_SEARCHERS = ("variant_generator", "random")
@@ -55,9 +63,14 @@ class SweepConfig:
     fixed: dict[str, Any] = field(default_factory=dict)
     """Dotted key -> value set in every trial (e.g. a smaller episode budget)."""
     cpus_per_trial: float = 1.0
-    """CPUs Tune reserves per trial; trials run as many at once as the cluster's CPUs allow."""
+    """CPUs of each trial's driver bundle (all of an in-process job); actor jobs add one bundle per actor."""
+    max_concurrent_trials: int = 0
+    """Trials running at once at most; 0: as many as the cluster fits (1 for timings that must not share CPUs)."""
     heatmap: list[str] = field(default_factory=list)
     """Two swept keys for the heatmap's axes (x, y); default: the first two swept keys."""
+    scaling: str = ""
+    """A swept key (e.g. ``workers.num_workers``): the report adds ``scaling.png``, the metric against it with
+    the ideal linear line from its smallest value; empty: no such plot."""
 
     def __post_init__(self) -> None:
         if not self.params:
@@ -66,6 +79,10 @@ class SweepConfig:
             raise ConfigError(f"num_samples must be >= 1, got {self.num_samples}")
         if self.cpus_per_trial <= 0:
             raise ConfigError(f"cpus_per_trial must be > 0, got {self.cpus_per_trial}")
+        if self.max_concurrent_trials < 0:
+            raise ConfigError(f"max_concurrent_trials must be >= 0, got {self.max_concurrent_trials}")
+        if self.scaling and self.scaling not in self.params:
+            raise ConfigError(f"scaling: expected a key of params {sorted(self.params)}, got {self.scaling!r}")
         for key, spec in self.params.items():
             _check_spec(key, spec)
         bad = [k for k in self.heatmap if k not in self.params]
@@ -164,7 +181,7 @@ def run_trial(config: dict[str, Any], *, train: TrainFn, base: str, fixed: list[
     from ray import tune
 
     trial_id = tune.get_context().get_trial_id()
-    sets = fixed + [override_text(k, v) for k, v in config.items()] + [override_text("run.name", str(trial_id))]
+    sets = trial_overrides(config, fixed) + [override_text("run.name", str(trial_id))]
     path = train(base, sets, out=trials_dir)
     summary = json.loads((path / "summary.json").read_text())
     if metric not in summary:
@@ -195,53 +212,94 @@ def _progress_callback(metric: str) -> Any:
     return Progress()
 
 
-def _ensure_ray(address: str | None) -> bool:
-    """Reuse an initialised Ray, else join ``address``, else start a local one; True if started here."""
+def trial_overrides(config: dict[str, Any], fixed: list[str]) -> list[str]:
+    """The ``--set`` overrides of one trial: the sweep's fixed ones, then the trial's values."""
+    return fixed + [override_text(k, v) for k, v in config.items()]
+
+
+def trial_bundle_list(config: dict[str, Any], *, bundles: BundlesFn | None, base: str, fixed: list[str],
+                      driver_cpus: float) -> list[tuple[str, float]]:
+    """(name, CPUs) of every bundle of the trial with swept values ``config``: its driver, then its actors."""
+    return [("driver", driver_cpus)] + (bundles(Path(base), trial_overrides(config, fixed)) if bundles else [])
+
+
+def trial_placement(config: dict[str, Any], **plan: Any) -> Any:
+    """Tune's resources callable: the trial's placement group (:func:`trial_bundle_list` of ``plan``)."""
+    from ray import tune
+
+    return tune.PlacementGroupFactory([{"CPU": cpus} for _, cpus in trial_bundle_list(config, **plan)])
+
+
+def trial_samples(params: dict[str, Any]) -> list[dict[str, Any]]:
+    """Swept values to check before the sweep: every combination of the grid (and distribution bounds), or, past
+    :data:`MAX_FIT_CHECKS`, each key's values with the others at their first."""
+    values = {k: samples_of(spec) for k, spec in params.items()}
+    if math.prod(len(v) for v in values.values()) <= MAX_FIT_CHECKS:
+        return [dict(zip(values, combo)) for combo in itertools.product(*values.values())]
+    first = {k: v[0] for k, v in values.items()}
+    return [first | {k: x} for k, v in values.items() for x in v]
+
+
+def check_fit(plan: dict[str, Any], params: dict[str, Any]) -> None:
+    """Refuse, before any trial starts, a trial whose placement group the cluster can never hold (more CPUs than
+    it has, or a bundle larger than its largest node), naming the bundles."""
     import ray
 
-    if ray.is_initialized():
-        return False
-    if address:
-        ray.init(address=address)
-    else:
-        ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
-    return True
+    nodes = [float(n.get("Resources", {}).get("CPU", 0.0)) for n in ray.nodes() if n.get("Alive")]
+    total, largest = sum(nodes), max(nodes, default=0.0)
+    for config in trial_samples(params):
+        bundles = trial_bundle_list(config, **plan)
+        need = sum(c for _, c in bundles)
+        if need > total + 1e-9 or max(c for _, c in bundles) > largest + 1e-9:
+            parts = ", ".join(f"{name} {cpus:g}" for name, cpus in bundles)
+            raise ConfigError(f"a trial with {config} reserves bundles of {parts} CPU; {need:g} CPUs in all, but the "
+                              f"cluster has {total:g} CPUs (largest node {largest:g}): lower cpus_per_trial, the "
+                              "actors' CPUs (workers.worker_cpus, workers.learner_cpus, actors.*_cpus in fixed) or "
+                              "their number, or use a larger cluster (--address)")
 
 
-def run_sweep(file: str | Path, *, train: TrainFn, resolve: ResolveFn, address: str | None = None,
-              out: str | None = None, name: str | None = None, overrides: Sequence[str] = ()) -> Path:
+def run_sweep(file: str | Path, *, train: TrainFn, resolve: ResolveFn, bundles: BundlesFn | None = None,
+              address: str | None = None, out: str | None = None, name: str | None = None,
+              overrides: Sequence[str] = (), out_dir: OutFn | None = None) -> Path:
     """Run the sweep described by the sweep YAML ``file`` (``out`` and ``name`` override the file's; ``overrides``
-    set training keys in every trial); return its folder. Each trial calls ``train(base, overrides, out=trials)``;
-    ``resolve(base, overrides)`` checks every trial's config before Ray starts (both from the jobs layer)."""
+    set training keys in every trial); return its folder. Each trial calls ``train(base, overrides, out=trials)``
+    in a placement group of a driver bundle and ``bundles(base, overrides)``; ``resolve(base, overrides)`` checks
+    every trial's config before Ray starts; ``out_dir`` places the sweep folder (all from the jobs layer)."""
     sweep_file = Path(file)
     cfg = build(SweepConfig, load_yaml(sweep_file), source=str(sweep_file))
     base = find_base(cfg.base, sweep_file)
     fixed = [override_text(k, v) for k, v in cfg.fixed.items()] + list(overrides)
     check_trials(cfg, base, fixed, resolve)
+    parent = (out_dir or (lambda value: Path(value).resolve()))(out or cfg.out)
     from ray import tune
 
     try:
         searcher = tune.create_searcher(cfg.search, metric=cfg.metric, mode=cfg.mode)
     except Exception as exc:  # an unknown name or a searcher whose package is absent
         raise ConfigError(f"search: cannot create Tune search algorithm {cfg.search!r}: {exc}") from None
-    name = name or cfg.name or sweep_file.stem
-    root = Path(out or cfg.out).resolve() / name
-    if (root / "trials.csv").exists():
-        root = root.parent / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    root.mkdir(parents=True, exist_ok=True)
-    (root / "sweep.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
-    started = _ensure_ray(address)
+    from distirl.actors.cluster import ensure_ray
+
+    plan = dict(bundles=bundles, base=str(base), fixed=fixed, driver_cpus=cfg.cpus_per_trial)
+    started = ensure_ray(address)
     try:
+        check_fit(plan, cfg.params)
+        name = name or cfg.name or sweep_file.stem
+        root = Path(parent).resolve() / name
+        if (root / "trials.csv").exists():
+            root = root.parent / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        root.mkdir(parents=True, exist_ok=True)
+        (root / "sweep.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
         trainable = tune.with_resources(
             tune.with_parameters(run_trial, train=train, base=str(base), fixed=fixed,
                                  trials_dir=str(root / "trials"), metric=cfg.metric),
-            {"cpu": cfg.cpus_per_trial},
+            functools.partial(trial_placement, **plan),
         )
         tuner = tune.Tuner(
             trainable,
             param_space=tune_space(cfg.params),
             tune_config=tune.TuneConfig(metric=cfg.metric, mode=cfg.mode, num_samples=cfg.num_samples,
-                                        search_alg=searcher, reuse_actors=True),
+                                        search_alg=searcher, reuse_actors=True,
+                                        max_concurrent_trials=cfg.max_concurrent_trials or None),
             run_config=tune.RunConfig(name="tune", storage_path=str(root), verbose=0,
                                       callbacks=[_progress_callback(cfg.metric)]),
         )
@@ -310,7 +368,34 @@ def write_report(root: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> di
     }
     (root / "best.json").write_text(json.dumps(best, indent=2, sort_keys=True, default=str))
     plot_heatmap(root / "heatmap.png", cfg, good)
+    if cfg.scaling:
+        plot_scaling(root / "scaling.png", cfg, good)
     return best
+
+
+def plot_scaling(path: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> Path:
+    """The metric (mean over repeats) against the ``scaling`` key, with linear scaling from its smallest value."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by: dict[float, list[float]] = {}
+    for r in rows:
+        by.setdefault(float(r[cfg.scaling]), []).append(float(r[cfg.metric]))
+    xs = sorted(by)
+    mean = [sum(by[x]) / len(by[x]) for x in xs]
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    ax.plot(xs, mean, "o-", label=cfg.metric)
+    if xs[0] > 0:
+        ax.plot(xs, [mean[0] * x / xs[0] for x in xs], "--", color="grey", label=f"linear in {cfg.scaling}")
+    ax.set_xticks(xs, [f"{x:g}" for x in xs])
+    ax.set(xlabel=cfg.scaling, ylabel=cfg.metric, title=f"{Path(cfg.base).stem}: {cfg.metric} against {cfg.scaling}")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_heatmap(path: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> Path:
@@ -322,39 +407,31 @@ def plot_heatmap(path: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> Pa
     import numpy as np
 
     keys = list(cfg.heatmap) or list(cfg.params)[:2]
+    vals = [r[cfg.metric] for r in rows]
     fig, ax = plt.subplots(figsize=(7, 5.5))
     if len(keys) == 1:
-        xs = [r[keys[0]] for r in rows]
-        ax.scatter(xs, [r[cfg.metric] for r in rows])
-        ax.set_xlabel(keys[0])
-        ax.set_ylabel(cfg.metric)
+        ax.scatter([r[keys[0]] for r in rows], vals)
+        ax.set(xlabel=keys[0], ylabel=cfg.metric)
     elif all(_is_grid(cfg.params[k]) for k in keys):
-        xv = sorted({r[keys[0]] for r in rows})
-        yv = sorted({r[keys[1]] for r in rows})
+        xv, yv = (sorted({r[k] for r in rows}) for k in keys)
         cells: dict[tuple[Any, Any], list[float]] = {}
         for r in rows:
             cells.setdefault((r[keys[0]], r[keys[1]]), []).append(float(r[cfg.metric]))
         grid = np.full((len(yv), len(xv)), np.nan)
-        for (x, y), vals in cells.items():
-            grid[yv.index(y), xv.index(x)] = float(np.mean(vals))
-        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
-        fig.colorbar(im, ax=ax, label=cfg.metric)
-        ax.set_xticks(range(len(xv)), [f"{v:g}" if isinstance(v, float) else str(v) for v in xv], rotation=45)
-        ax.set_yticks(range(len(yv)), [f"{v:g}" if isinstance(v, float) else str(v) for v in yv])
-        if grid.size <= 400:
-            for i in range(len(yv)):
-                for j in range(len(xv)):
-                    if np.isfinite(grid[i, j]):
-                        ax.text(j, i, f"{grid[i, j]:.3f}", ha="center", va="center", fontsize=6, color="w")
-        ax.set_xlabel(keys[0])
-        ax.set_ylabel(keys[1])
+        for (x, y), cell in cells.items():
+            grid[yv.index(y), xv.index(x)] = float(np.mean(cell))
+        fig.colorbar(ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis"), ax=ax, label=cfg.metric)
+        label = [f"{v:g}" if isinstance(v, float) else str(v) for v in xv + yv]
+        ax.set_xticks(range(len(xv)), label[:len(xv)], rotation=45)
+        ax.set_yticks(range(len(yv)), label[len(xv):])
+        for (i, j), v in np.ndenumerate(grid):
+            if grid.size <= 400 and np.isfinite(v):
+                ax.text(j, i, f"{v:.3f}", ha="center", va="center", fontsize=6, color="w")
+        ax.set(xlabel=keys[0], ylabel=keys[1])
     else:
-        sc = ax.scatter([r[keys[0]] for r in rows], [r[keys[1]] for r in rows],
-                        c=[r[cfg.metric] for r in rows], cmap="viridis")
+        sc = ax.scatter([r[keys[0]] for r in rows], [r[keys[1]] for r in rows], c=vals, cmap="viridis")
         fig.colorbar(sc, ax=ax, label=cfg.metric)
-        ax.set_xlabel(keys[0])
-        ax.set_ylabel(keys[1])
-    vals = [r[cfg.metric] for r in rows]
+        ax.set(xlabel=keys[0], ylabel=keys[1])
     peak = max(vals) if cfg.mode == "max" else min(vals)
     ax.set_title(f"{cfg.metric} ({cfg.mode} {peak:.4f}) over {len(rows)} trials")
     fig.tight_layout()
