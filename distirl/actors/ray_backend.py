@@ -25,7 +25,8 @@ class RayBackend:
     def __init__(self, *, learner_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
                  transport: TransportConfig, spec: FragmentSpec, max_restarts: int, worker_cpus: float,
                  learner_cpus: float, step_timeout_s: float, stall_timeout_s: float = 300.0,
-                 address: str | None = None, fragments_per_version: int = 0, lookahead: int = 1) -> None:
+                 address: str | None = None, fragments_per_version: int = 0, lookahead: int = 1,
+                 learner_max_restarts: int = 3) -> None:
         ensure_ray(address)
         self.multi_node = len([n for n in ray.nodes() if n.get("Alive")]) > 1
         n = len(sampler_kwargs)
@@ -44,7 +45,8 @@ class RayBackend:
             where = [{"scheduling_strategy": pinned(i + 1)} for i in range(n + 1)]
         names = ["the learner"] + [f"rollout worker {i}" for i in range(n)]
         asked = describe_request(cpus)
-        self.learner = LearnerWorker.options(num_cpus=cpus[0], **where[0]).remote(
+        self.learner = LearnerWorker.options(num_cpus=cpus[0], max_restarts=learner_max_restarts, max_task_retries=0,
+                                             **where[0]).remote(
             learner_kwargs=learner_kwargs, transport=transport, multi_node=self.multi_node, spec=spec)
         self.workers: list[Any] = []
         try:
@@ -69,6 +71,10 @@ class RayBackend:
         self.step_timeout_s = step_timeout_s
         self.stall_timeout_s = stall_timeout_s
         self.credit_grants = 0
+        self.learner_max_restarts = learner_max_restarts
+        self.learner_restarts = 0
+        self.recovery_s: list[float] = []
+        self._state_ref: Any = None     # the latest checkpoint, in the object store
         self._admitted = 0
         self._weights = None
         self.broadcast()
@@ -165,12 +171,13 @@ class RayBackend:
         started = time.monotonic()
         while True:
             self.check_workers()
-            metrics = ray.get(self.learner.train_step.remote(self.step_timeout_s))
+            metrics = self._call("train_step", self.step_timeout_s)
             if metrics is not None:
                 self._admitted = int(metrics["admitted_fragments"])
-                metrics.update(restarts=self.restarts, credit_grants=self.credit_grants)
+                metrics.update(restarts=self.restarts, credit_grants=self.credit_grants,
+                               learner_restarts=self.learner_restarts)
                 return metrics
-            counters = ray.get(self.learner.counters.remote())
+            counters = self._call("counters")
             if int(counters["admitted_fragments"]) == self._admitted:
                 self.grant_credit()
             self._admitted = int(counters["admitted_fragments"])
@@ -191,17 +198,56 @@ class RayBackend:
             if i not in self.dead:
                 w.grant.remote()
 
+    def _call(self, method: str, *args: Any) -> Any:
+        """``learner.method(*args)``; when the learner died, it is restarted (:meth:`recover_learner`) and the
+        call made once more."""
+        try:
+            return ray.get(getattr(self.learner, method).remote(*args))
+        except RayActorError as exc:
+            log.warning("the learner died (%s); restarting it from the latest checkpoint", type(exc).__name__)
+            self.recover_learner()
+            return ray.get(getattr(self.learner, method).remote(*args))
+
+    def recover_learner(self, timeout_s: float = 120.0) -> None:
+        """Wait for Ray's new learner incarnation, restore the latest checkpoint (from the object store) into it,
+        point every worker at its new endpoint and resume; counts ``learner_restarts``."""
+        t0 = time.monotonic()
+        self.learner_restarts += 1
+        if self.learner_restarts > self.learner_max_restarts:
+            raise RuntimeError(f"the learner died {self.learner_restarts} times (workers.learner_max_restarts = "
+                               f"{self.learner_max_restarts})")
+        deadline = t0 + timeout_s
+        while True:
+            try:
+                self.endpoint = ray.get(self.learner.endpoint.remote(), timeout=max(1.0, deadline - time.monotonic()))
+                break
+            except (ActorUnavailableError, GetTimeoutError, RayActorError):
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"the learner did not come back within {timeout_s:.0f} s") from None
+                time.sleep(0.5)
+        version = ray.get(self.learner.load_state.remote(self._state_ref)) if self._state_ref is not None else 0
+        for i, w in enumerate(self.workers):
+            if i not in self.dead:
+                w.connect.remote(self.endpoint, version)
+        self._admitted = 0
+        self.broadcast()
+        self.recovery_s.append(time.monotonic() - t0)
+        log.warning("the learner is back at policy version %d after %.1f s", version, self.recovery_s[-1])
+
     def evaluate(self, episodes: int | None = None) -> float:
         """Evaluation return of the current policy (on the learner)."""
-        return ray.get(self.learner.evaluate.remote(episodes))
+        return self._call("evaluate", episodes)
 
     def state(self) -> bytes:
-        """Checkpoint bytes from the learner."""
-        return ray.get(self.learner.state.remote())
+        """Checkpoint bytes from the learner (also kept in the object store for a learner restart)."""
+        data = self._call("state")
+        self._state_ref = ray.put(data)
+        return data
 
     def load_state(self, data: bytes) -> None:
         """Restore a checkpoint on the learner and rebroadcast."""
-        ray.get(self.learner.load_state.remote(data))
+        self._state_ref = ray.put(data)
+        self._call("load_state", self._state_ref)
         self.broadcast()
 
     def worker_stats(self) -> list[dict[str, Any]]:
@@ -220,7 +266,10 @@ class RayBackend:
         """Stop the loops, let the learner drain what they were sending, and kill the actors."""
         for w in self.workers:
             w.stop.remote()
-        ray.get(self.learner.drain.remote(200))
+        try:
+            ray.get(self.learner.drain.remote(200))
+        except RayActorError:
+            log.warning("the learner was gone at close")
         ray.wait(list(self.runs.values()), num_returns=len(self.runs), timeout=5)
         for w in self.workers:
             ray.kill(w)

@@ -33,6 +33,8 @@ class WorkersConfig:
     """Rollout workers (``--workers`` overrides)."""
     max_restarts: int = 3
     """Ray restarts per worker; -1 for unlimited."""
+    learner_max_restarts: int = 3
+    """Ray restarts of the learner actor; each restores the latest checkpoint and the workers reconnect."""
     worker_cpus: float = 0.0
     """CPUs reserved per worker; 0 means min(1, cluster CPUs / workers)."""
     learner_cpus: float = 0.0
@@ -140,6 +142,7 @@ def make_backend(cfg: RLJobConfig, *, num_workers: int, serial: bool, address: s
     return RayBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs, transport=cfg.transport,
                       spec=spec, max_restarts=w.max_restarts, worker_cpus=w.worker_cpus, learner_cpus=w.learner_cpus,
                       step_timeout_s=w.step_timeout_s, stall_timeout_s=w.stall_timeout_s, address=address,
+                      learner_max_restarts=w.learner_max_restarts,
                       fragments_per_version=fragments_per_version(cfg, num_workers),
                       lookahead=cfg.learner.max_policy_lag)
 
@@ -263,6 +266,8 @@ def _summary(cfg: RLJobConfig, backend: Backend, metrics: dict[str, Any], *, eva
         "train_wall_s": wall,
         "env_steps_per_s": (env_steps - env_steps0) / max(wall, 1e-9),
         "restarts": backend.restarts,
+        "learner_restarts": int(getattr(backend, "learner_restarts", 0)),
+        "learner_recovery_s": [round(x, 2) for x in getattr(backend, "recovery_s", [])],
         "dropped_messages": int(metrics.get("dropped_messages", 0)),
         "dropped_stale": int(metrics.get("dropped_stale", 0)),
         "policy_version": int(metrics.get("policy_version", 0)),
