@@ -346,12 +346,12 @@ TINY = ["--serial", "--no-progress", "--set", "run.total_env_steps=4096", "--set
 
 @pytest.mark.parametrize("job,algo", [("gail", "ppo"), ("vail", "trpo"), ("airl", "ppo")])
 def test_imitation_job_end_to_end_writes_scores(tmp_path, job, algo):
-    config = "configs/gail_invertedpendulum.yaml"
-    if algo != "ppo":                                   # a section the job does not use is an error
-        raw = yaml.safe_load(Path(config).read_text())
-        raw.pop("ppo")
-        config = str(tmp_path / "config.yaml")
-        Path(config).write_text(yaml.safe_dump(raw))
+    raw = yaml.safe_load(Path("configs/gail_invertedpendulum.yaml").read_text())
+    for section in ("ppo", "trpo", "gail", "vail", "airl"):     # a section the job does not use is an error
+        if section not in (algo, job):
+            raw.pop(section, None)
+    config = str(tmp_path / "config.yaml")
+    Path(config).write_text(yaml.safe_dump(raw))
     rc = main(["--config", config, "--out", str(tmp_path), "--set", f"job={job}",
                "--set", f"learner.algorithm={algo}", "--set", "run.name=t", "--set", "imitation.bc_warm_start=true",
                "--set", "bc.epochs=1", *TINY])
