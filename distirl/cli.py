@@ -97,5 +97,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Interrupted as exc:
         print(f"{exc}: stopped the workers, wrote the last checkpoint and summary.json", file=sys.stderr)
         return exc.exit_code
-    print(path)
+    print(Path(path).resolve())
     return 0

@@ -26,8 +26,8 @@ def test_run_folder_contract_and_resume(tmp_path, capsys):
     out = subprocess.run([sys.executable, "launch.py", "--config", "configs/cartpole_ppo.yaml", "--serial",
                           "--no-progress", "--out", str(tmp_path), *TINY], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    folder = Path(out.stdout.strip().splitlines()[-1])  # the last line printed is the run folder
-    assert folder.parent == tmp_path
+    folder = Path(out.stdout.strip().splitlines()[-1])  # the last line printed is the run folder, absolute
+    assert folder.is_absolute() and folder.parent == tmp_path
     for name in ("config.yaml", "metrics.csv", "summary.json", "learning_curve.png", "checkpoints/last.pt",
                  "checkpoints/best.pt"):
         assert (folder / name).is_file(), name
