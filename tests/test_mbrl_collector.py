@@ -16,6 +16,7 @@ from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
 from distirl.planning.loop import Episode, LocalCollector
 from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig
 from distirl.planning.tasks import make_task
+from distirl.transport.channel import TrajectorySender
 from distirl.transport.wire import WireError, decode, encode
 
 MODEL = DynamicsConfig(hidden=16, layers=2, epochs=3)
@@ -90,17 +91,22 @@ def test_ray_collector_equals_local_collector_and_survives_garbage(ray_session):
         s2 = np.concatenate([e.obs[1:] for e in rand_local])
         model.train(s, a, s2)
         ray_c.set_model(model)
-        # garbage on the queue: counted by reason, and no episode is lost
-        sock = zmq.Context.instance().socket(zmq.PUSH)
-        sock.connect(ray_c.receiver.endpoint)
-        sock.send_multipart([b"\x00garbage"])
-        sock.send_multipart(encode(episode_message(_episode(), worker_id=9, seq=0, version=1))[:1])
-        sock.send_multipart(encode(episode_message(_episode(), worker_id=9, seq=1, version=1)))   # seed 77: unasked
+        # garbage on the queue from a peer with the keys: counted by reason, and no episode is lost;
+        # a peer without them is refused at the handshake
+        insider = TrajectorySender(ray_c.receiver.endpoint)
+        stranger = zmq.Context.instance().socket(zmq.PUSH)
+        stranger.connect(ray_c.receiver.endpoint.address)
+        stranger.send_multipart([b"\x00garbage"])
+        insider.send_frames([b"\x00garbage"])
+        insider.send_frames(encode(episode_message(_episode(), worker_id=9, seq=0, version=1))[:1])
+        insider.send_frames(encode(episode_message(_episode(), worker_id=9, seq=1, version=1)))   # seed 77: unasked
         mpc_local, mpc_ray = local.collect("mpc", [21, 22, 23]), ray_c.collect("mpc", [21, 22, 23])
-        sock.close()
+        insider.close()
+        stranger.close(linger=0)
         _same(mpc_local, mpc_ray)
         assert all(e.plans == 8 and e.evaluations == 8 * 40 for e in mpc_ray)      # 16 steps / repeat 2 decisions
         assert ray_c.rejected == {"bad_header": 1, "frame_count": 1} and ray_c.unexpected == 1
+        assert ray_c.receiver.refused >= 1
     finally:
         ray_c.close()
 

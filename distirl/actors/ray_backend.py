@@ -11,6 +11,7 @@ import ray
 from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError, RayTaskError
 
 from distirl.actors.cluster import describe_request, ensure_ray, fit_bundle, pinned, trial_bundle_cpus, wait_placed
+from distirl.actors.evaluation_worker import EvaluationWorker
 from distirl.actors.learner_worker import LearnerWorker
 from distirl.actors.rollout_worker import RolloutWorker
 from distirl.config import ConfigError
@@ -77,6 +78,10 @@ class RayBackend:
         self._state_ref: Any = None     # the latest checkpoint, in the object store
         self._admitted = 0
         self._weights = None
+        evaluation = learner_kwargs.get("evaluation")
+        self.evaluator = EvaluationWorker.options(num_cpus=0).remote(
+            env=learner_kwargs["env"], policy=learner_kwargs["policy"], evaluation=evaluation,
+            seed=learner_kwargs.get("seed", 0)) if evaluation is not None and evaluation.asynchronous else None
         self.broadcast()
         self.runs = {i: w.run.remote() for i, w in enumerate(self.workers)}
 
@@ -238,6 +243,18 @@ class RayBackend:
         """Evaluation return of the current policy (on the learner)."""
         return self._call("evaluate", episodes)
 
+    def evaluate_async(self, episodes: int | None = None) -> Any | None:
+        """Start evaluating the last broadcast weights on the evaluation actor; a handle for
+        :meth:`evaluation_result`, or None without an evaluation actor (``eval.asynchronous: false``)."""
+        if self.evaluator is None:
+            return None
+        return self.evaluator.evaluate.remote(self._weights, episodes)
+
+    def evaluation_result(self, handle: Any, wait: bool = False) -> tuple[int, float] | None:
+        """``(policy version, mean return)`` of a started evaluation, or None while it runs (``wait``: block)."""
+        done, _ = ray.wait([handle], timeout=None if wait else 0)
+        return ray.get(handle) if done else None
+
     def state(self) -> bytes:
         """Checkpoint bytes from the learner (also kept in the object store for a learner restart)."""
         data = self._call("state")
@@ -273,4 +290,6 @@ class RayBackend:
         ray.wait(list(self.runs.values()), num_returns=len(self.runs), timeout=5)
         for w in self.workers:
             ray.kill(w)
+        if self.evaluator is not None:
+            ray.kill(self.evaluator)
         ray.kill(self.learner)

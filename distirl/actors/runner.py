@@ -198,14 +198,8 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     bar = _progress(run.total_env_steps, env_steps0, progress)
     metrics: dict[str, Any] = {}
     best, best_at = best_logged_eval(folder.rows) if resume is not None else (-math.inf, (env_steps0, 0))
+    evals = Evaluations(backend, folder.checkpoints / "best.pt", best, best_at)
     last_eval, updates, env_steps = math.nan, 0, env_steps0
-
-    def note_eval(value: float, version: int) -> None:
-        nonlocal best, best_at
-        if value > best:
-            best, best_at = value, (env_steps, version)
-            write_atomic(folder.checkpoints / "best.pt", backend.state())
-
     try:
         while env_steps < run.total_env_steps:
             metrics = backend.train_step()
@@ -216,9 +210,10 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
             metrics["wall_s"] = elapsed
             metrics["env_steps_per_s"] = (env_steps - env_steps0) / max(elapsed, 1e-9)
             if updates % cfg.eval.every_updates == 0:
-                last_eval = backend.evaluate()
-                note_eval(last_eval, int(metrics["policy_version"]))
-                metrics["eval_return"] = last_eval
+                evals.request(int(metrics["policy_version"]), env_steps)
+            done = evals.collect()
+            if done is not None:
+                last_eval, metrics["eval_return"], metrics["eval_policy_version"] = done[0], done[0], done[1]
             folder.log(env_steps, metrics)
             if bar is not None:
                 bar.update(env_steps - bar.n)
@@ -233,23 +228,68 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
                 log.info("wall limit of %.0f s reached", run.max_wall_s)
                 break
         wall = time.perf_counter() - start
+        done = evals.collect(wait=True)
+        if done is not None:
+            folder.log(env_steps, {"eval_return": done[0], "eval_policy_version": done[1]})
         final_eval = backend.evaluate()
         write_atomic(ckpt, backend.state())
     except Interrupted as exc:
         write_atomic(ckpt, backend.state())
         wall = time.perf_counter() - start
-        exc.summary = _summary(cfg, backend, metrics, eval_return=last_eval, best=best, best_at=best_at,
+        exc.summary = _summary(cfg, backend, metrics, eval_return=last_eval, best=evals.best, best_at=evals.best_at,
                                env_steps=env_steps, env_steps0=env_steps0, wall=wall, updates=updates)
         raise
     finally:
         if bar is not None:
             bar.close()
-    note_eval(final_eval, int(metrics.get("policy_version", 0)))
-    folder.log(env_steps, {"env_steps": env_steps, "eval_return": final_eval,
-                           "policy_version": metrics.get("policy_version", 0)})
+    version = int(metrics.get("policy_version", 0))
+    evals.note(final_eval, env_steps, version)
+    folder.log(env_steps, {"env_steps": env_steps, "eval_return": final_eval, "policy_version": version})
     folder.plot("eval_return", x="step", title=f"{cfg.job} on {cfg.env.id}")
-    return _summary(cfg, backend, metrics, eval_return=final_eval, best=best, best_at=best_at, env_steps=env_steps,
-                    env_steps0=env_steps0, wall=wall, updates=updates)
+    return _summary(cfg, backend, metrics, eval_return=final_eval, best=evals.best, best_at=evals.best_at,
+                    env_steps=env_steps, env_steps0=env_steps0, wall=wall, updates=updates)
+
+
+class Evaluations:
+    """Evaluations during training: on the learner, which waits, or (a backend with an evaluation actor) on that
+    actor while training goes on, one at a time. Keeps the best return and ``best.pt``, the state it came from."""
+
+    def __init__(self, backend: Backend, best_path: Path, best: float, best_at: tuple[int, int]) -> None:
+        self.backend, self.best_path = backend, best_path
+        self.best, self.best_at = best, best_at
+        self.asynchronous = getattr(backend, "evaluator", None) is not None
+        self.pending: tuple[Any, int, bytes] | None = None
+        self._result: tuple[float, int] | None = None     # the learner's last evaluation, not yet collected
+
+    def request(self, version: int, env_steps: int) -> None:
+        """Evaluate the weights just broadcast (``version``, at ``env_steps``), unless one is still running."""
+        if not self.asynchronous:
+            self._result = (self.backend.evaluate(), version)
+            self.note(self._result[0], env_steps, version)
+        elif self.pending is None:
+            self.pending = (self.backend.evaluate_async(), env_steps, self.backend.state())
+
+    def collect(self, wait: bool = False) -> tuple[float, int] | None:
+        """``(return, policy version)`` of an evaluation that finished since the last call, else None."""
+        if not self.asynchronous:
+            result, self._result = self._result, None
+            return result
+        if self.pending is None:
+            return None
+        handle, env_steps, state = self.pending
+        got = self.backend.evaluation_result(handle, wait=wait)
+        if got is None:
+            return None
+        self.pending = None
+        version, value = got
+        self.note(value, env_steps, version, state)
+        return value, version
+
+    def note(self, value: float, env_steps: int, version: int, state: bytes | None = None) -> None:
+        """Keep ``value`` (and the learner's state, or ``state``) when it is the best so far."""
+        if value > self.best:
+            self.best, self.best_at = value, (env_steps, version)
+            write_atomic(self.best_path, state if state is not None else self.backend.state())
 
 
 def _summary(cfg: RLJobConfig, backend: Backend, metrics: dict[str, Any], *, eval_return: float, best: float,

@@ -77,10 +77,36 @@ class EvalConfig:
     """Stop training once an evaluation reaches this mean return."""
     seed_offset: int = 10_000
     """Evaluation env seeds start at run.seed + seed_offset."""
+    asynchronous: bool = True
+    """With Ray, evaluations during training run on an evaluation actor with the latest weights while the learner
+    goes on training (the final one runs on the learner); False evaluates on the learner, which then waits."""
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.every_updates < 1:
             raise ValueError("eval.episodes and eval.every_updates must be >= 1")
+
+
+def evaluate_policy(policy: ActorCritic, env_config: EnvConfig, *, episodes: int, first_seed: int) -> float:
+    """Mean true return of ``policy``'s deterministic actions over ``episodes`` episodes of a fresh env, episode i
+    seeded ``first_seed + i`` (the same episodes wherever it runs)."""
+    env = make_env(env_config)
+    returns = []
+    try:
+        for i in range(episodes):
+            obs, _ = env.reset(seed=first_seed + i)
+            total, done = 0.0, False
+            while not done:
+                a, _, _ = policy.act(as_float32(obs)[None], deterministic=True)
+                a = a[0]
+                if not policy.discrete:
+                    a = np.clip(a, env.action_space.low, env.action_space.high)
+                obs, r, term, trunc, _ = env.step(a)
+                total += float(r)
+                done = term or trunc
+            returns.append(total)
+    finally:
+        env.close()
+    return float(np.mean(returns))
 
 
 def reward_transitions(fragment: Fragment) -> Transitions:
@@ -232,25 +258,8 @@ class Learner:
 
     def evaluate(self, episodes: int | None = None) -> float:
         """Mean true return of the deterministic policy over fresh evaluation episodes."""
-        n = episodes or self.eval_config.episodes
-        env = make_env(self.env_config)
-        returns = []
-        try:
-            for i in range(n):
-                obs, _ = env.reset(seed=self.seed + self.eval_config.seed_offset + i)
-                total, done = 0.0, False
-                while not done:
-                    a, _, _ = self.policy.act(as_float32(obs)[None], deterministic=True)
-                    a = a[0]
-                    if not self.policy.discrete:
-                        a = np.clip(a, env.action_space.low, env.action_space.high)
-                    obs, r, term, trunc, _ = env.step(a)
-                    total += float(r)
-                    done = term or trunc
-                returns.append(total)
-        finally:
-            env.close()
-        return float(np.mean(returns))
+        return evaluate_policy(self.policy, self.env_config, episodes=episodes or self.eval_config.episodes,
+                               first_seed=self.seed + self.eval_config.seed_offset)
 
     def state(self) -> bytes:
         """Checkpoint bytes: weights, optimiser, counters."""

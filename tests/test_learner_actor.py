@@ -1,0 +1,68 @@
+"""The learner actor is not a single point of failure (killed mid-run, Ray restarts it, it restores the latest
+checkpoint from the object store, the workers reconnect to its new endpoint and training goes on), and it does not
+stop training to evaluate (an evaluation actor plays the same episodes with published weights)."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from distirl.actors.runner import make_backend
+from distirl.jobs.training import resolve_config
+
+
+@pytest.mark.ray
+def test_a_killed_learner_restarts_from_its_checkpoint_and_training_goes_on(ray_session):
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "workers.step_timeout_s=2"])
+    backend = make_backend(cfg, num_workers=2, serial=False, address=None)
+    try:
+        for _ in range(3):
+            backend.train_step()
+            backend.broadcast()
+        backend.state()                                   # checkpoint at policy version 3
+        assert backend.train_step()["policy_version"] == 4
+        backend.broadcast()
+        old_endpoint = backend.endpoint
+        ray_session.kill(backend.learner, no_restart=False)
+        t0 = time.monotonic()
+        versions = []
+        for _ in range(3):
+            versions.append(backend.train_step()["policy_version"])
+            backend.broadcast()
+        assert versions == [4, 5, 6]                     # from the checkpoint's version 3, not from scratch
+        assert backend.learner_restarts == 1 and len(backend.recovery_s) == 1
+        assert backend.endpoint.address != old_endpoint.address     # a new incarnation with new keys
+        assert time.monotonic() - t0 < 120 and np.isfinite(backend.evaluate(1))
+    finally:
+        backend.close()
+
+
+@pytest.mark.ray
+def test_evaluation_off_the_learner_plays_the_learners_episodes(ray_session, tmp_path):
+    import json
+
+    from distirl.cli import main
+
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "eval.episodes=3"])
+    backend = make_backend(cfg, num_workers=2, serial=False, address=None)
+    try:
+        for _ in range(2):
+            backend.train_step()
+            backend.broadcast()
+        handle = backend.evaluate_async()
+        version, value = backend.evaluation_result(handle, wait=True)
+        assert version == 2 and value == backend.evaluate()          # the same episodes and seeds as the learner's
+    finally:
+        backend.close()
+    rc = main(["--config", "configs/cartpole_ppo.yaml", "--workers", "2", "--no-progress", "--out", str(tmp_path),
+               "--set", "run.total_env_steps=8192", "--set", "learner.train_batch_size=1024",
+               "--set", "eval.every_updates=1", "--set", "eval.episodes=2", "--set", "eval.target_return=1e9"])
+    assert rc == 0
+    import csv
+
+    metrics = csv.DictReader((tmp_path / "cartpole-ppo" / "metrics.csv").open())
+    rows = [r for r in metrics if r.get("eval_policy_version")]
+    assert rows and all(int(r["eval_policy_version"]) <= int(r["policy_version"]) for r in rows if r["policy_version"])
+    summary = json.loads((tmp_path / "cartpole-ppo" / "summary.json").read_text())
+    assert summary["best_eval_return"] >= max(float(r["eval_return"]) for r in rows)
