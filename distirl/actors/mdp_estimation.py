@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import ray
 
+from distirl.actors.cluster import ensure_ray
 from distirl.envs import mountaincar as mc
 
 
@@ -17,8 +18,7 @@ def _chunk_counts(cells: list[int], samples_per_cell: int, seed: int) -> np.ndar
 def estimate_counts_ray(samples_per_cell: int, seed: int, *, workers: int = 2,
                         address: str | None = None) -> np.ndarray:
     """Transition counts (400, 3, 401) gathered by ``workers`` Ray tasks (starts Ray if needed)."""
-    if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    ensure_ray(address)
     chunks = np.array_split(np.arange(mc.N_CELLS), max(1, workers))
     refs = [_chunk_counts.remote([int(c) for c in chunk], samples_per_cell, seed)
             for chunk in chunks if len(chunk)]
