@@ -105,3 +105,10 @@ def test_expected_bytes_bounds_a_real_fragment():
     f = fragment()
     real = sum(a.nbytes for a in f.arrays().values())
     assert real <= SPEC.expected_bytes() <= 3 * real
+
+
+def test_a_sender_cannot_speak_for_another_actor():
+    gate = AdmissionGate(SPEC)
+    assert not gate.admit(fragment(actor_id=1), 3, sender=0)
+    assert gate.rejected == {"impersonation": 1}
+    assert gate.admit(fragment(actor_id=1), 3, sender=1) and gate.admit(fragment(actor_id=0, seq=9), 3)

@@ -287,3 +287,20 @@ def test_a_stalled_receiver_blocks_the_sender_without_growing_memory_or_losing_d
     finally:
         sender.close()
         receiver.close()
+
+
+def test_each_sender_has_its_own_keys_and_is_named_on_its_messages():
+    receiver = TrajectoryReceiver(senders=2)
+    first, second = TrajectorySender(receiver.endpoint_for(0)), TrajectorySender(receiver.endpoint_for(1))
+    try:
+        assert receiver.endpoint_for(0).client_public != receiver.endpoint_for(1).client_public
+        seen = {}
+        for sender, seq in ((second, 5), (first, 6)):
+            sender.send(make_fragment(seq=seq))
+            got = _recv_within(receiver, 5)
+            seen[got.seq] = receiver.last_sender
+        assert seen == {5: 1, 6: 0}
+    finally:
+        first.close()
+        second.close()
+        receiver.close()

@@ -30,21 +30,22 @@ class LearnerWorker:
                  spec: FragmentSpec) -> None:
         self.learner = Learner(**learner_kwargs)
         self.receiver = TrajectoryReceiver(bind_host(multi_node), transport,
-                                           max_bytes=message_limit(transport, spec.expected_bytes()))
+                                           max_bytes=message_limit(transport, spec.expected_bytes()),
+                                           senders=spec.num_actors)
         self.gate = AdmissionGate(spec)
         self.wait_s = 0.0
         self.update_s = 0.0
 
-    def endpoint(self) -> Endpoint:
-        """Address and keys rollout workers connect with."""
-        return self.receiver.endpoint
+    def endpoint(self, actor_id: int = 0) -> Endpoint:
+        """Address and the keys rollout worker ``actor_id`` connects with."""
+        return self.receiver.endpoint_for(actor_id)
 
     def _take(self, timeout_ms: int) -> bool:
         """Receive one message and admit it if it passes both gates; False when nothing arrived."""
         fragment = self.receiver.recv(timeout_ms)
         if fragment is None:
             return False
-        if self.gate.admit(fragment, self.learner.version):
+        if self.gate.admit(fragment, self.learner.version, self.receiver.last_sender):
             self.learner.add(fragment)
         return True
 

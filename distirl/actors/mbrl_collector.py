@@ -17,6 +17,7 @@ import ray
 from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
 from distirl.planning.loop import Episode, LocalCollector, Policy
 from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig
+from distirl.transport.auth import Endpoint
 from distirl.transport.channel import TrajectoryReceiver, TrajectorySender, TransportConfig
 from distirl.transport.wire import Message, WireError
 
@@ -59,7 +60,7 @@ class EpisodeWorker:
 
     def __init__(self, *, worker_id: int, env_id: str, env_kwargs: dict[str, Any], action_repeat: int,
                  model_config: DynamicsConfig, planner: PlannerConfig, lower: np.ndarray, upper: np.ndarray,
-                 endpoint: str, transport: TransportConfig, torch_threads: int = 1) -> None:
+                 endpoint: Endpoint, transport: TransportConfig, torch_threads: int = 1) -> None:
         import gymnasium as gym
         import torch
 
@@ -114,12 +115,12 @@ class RayCollector:
         if num_workers < 1:
             raise ValueError(f"actors.rollout_workers must be >= 1 for a Ray collector, got {num_workers}")
         ensure_ray(address)
-        self.receiver = TrajectoryReceiver("127.0.0.1", transport, parse=message_episode)
+        self.receiver = TrajectoryReceiver("127.0.0.1", transport, parse=message_episode, senders=num_workers)
         self.workers = [
             EpisodeWorker.options(num_cpus=cpus).remote(
                 worker_id=i, env_id=env_id, env_kwargs=dict(env_kwargs), action_repeat=action_repeat,
                 model_config=model_config, planner=planner, lower=lower, upper=upper,
-                endpoint=self.receiver.endpoint, transport=transport)
+                endpoint=self.receiver.endpoint_for(i), transport=transport)
             for i in range(num_workers)
         ]
         self.version, self.timeout_s = -1, timeout_s

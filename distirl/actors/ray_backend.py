@@ -52,10 +52,11 @@ class RayBackend:
         self.workers: list[Any] = []
         try:
             self.endpoint = wait_placed([self.learner], [self.learner.endpoint.remote()], names[:1], asked=asked)[0]
+            self.endpoints = ray.get([self.learner.endpoint.remote(i) for i in range(n)])   # each worker's keys
             self.workers = [
                 RolloutWorker.options(num_cpus=cpus[i + 1], max_restarts=max_restarts, max_task_retries=0,
                                       **where[i + 1]).remote(
-                    transport=transport, endpoint=self.endpoint, fragments_per_version=fragments_per_version,
+                    transport=transport, endpoint=self.endpoints[i], fragments_per_version=fragments_per_version,
                     lookahead=lookahead, **kw)
                 for i, kw in enumerate(sampler_kwargs)
             ]
@@ -231,9 +232,10 @@ class RayBackend:
                     raise RuntimeError(f"the learner did not come back within {timeout_s:.0f} s") from None
                 time.sleep(0.5)
         version = ray.get(self.learner.load_state.remote(self._state_ref)) if self._state_ref is not None else 0
+        self.endpoints = ray.get([self.learner.endpoint.remote(i) for i in range(len(self.workers))])
         for i, w in enumerate(self.workers):
             if i not in self.dead:
-                w.connect.remote(self.endpoint, version)
+                w.connect.remote(self.endpoints[i], version)
         self._admitted = 0
         self.broadcast()
         self.recovery_s.append(time.monotonic() - t0)

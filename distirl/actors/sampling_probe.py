@@ -17,9 +17,10 @@ def system_sampling(cfg: Any, workers: int, seconds: float) -> dict[str, float]:
     learner_kwargs, sampler_kwargs = backend_kwargs(cfg, workers)
     learner = LearnerWorker.remote(learner_kwargs=learner_kwargs, transport=cfg.transport, multi_node=False,
                                    spec=fragment_spec(cfg, workers))
-    endpoint = ray.get(learner.endpoint.remote())
+    endpoints = ray.get([learner.endpoint.remote(i) for i in range(workers)])
     actors = [RolloutWorker.options(num_cpus=min(1.0, 2 / workers)).remote(
-        transport=cfg.transport, endpoint=endpoint, fragments_per_version=0, **kw) for kw in sampler_kwargs]
+        transport=cfg.transport, endpoint=endpoints[i], fragments_per_version=0, **kw)
+        for i, kw in enumerate(sampler_kwargs)]
     weights = learner.get_weights.remote()
     ray.get([a.set_weights.remote(weights) for a in actors])
     runs = [a.run.remote() for a in actors]

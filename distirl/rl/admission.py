@@ -2,8 +2,9 @@
 against what the learner knows before it reaches a normaliser, a reward learner or an update.
 
 Checks: widths and dtypes against the environment's spaces, the configured fragment shape, finite values
-everywhere, discrete actions in range, a ``policy_version`` not ahead of the learner's, a known actor id, and
-strictly increasing sequence numbers per actor (replays and duplicates are dropped). Each rejection is counted
+everywhere, discrete actions in range, a ``policy_version`` not ahead of the learner's, a known actor id that is
+the authenticated sender's own, and strictly increasing sequence numbers per actor (replays and duplicates are
+dropped). Each rejection is counted
 by reason; nothing raises.
 """
 from __future__ import annotations
@@ -63,11 +64,14 @@ class FragmentSpec:
         return t * m * (2 * obs + act + 4 + 2 + 4 + 4) + t * m * (4 + 8)
 
 
-def check_fragment(f: Fragment, spec: FragmentSpec, learner_version: int, last_seq: int | None) -> None:
+def check_fragment(f: Fragment, spec: FragmentSpec, learner_version: int, last_seq: int | None,
+                   sender: int | None = None) -> None:
     """Raise :class:`RejectedFragment` unless ``f`` is admissible for ``spec`` at ``learner_version``, given the
-    last admitted sequence number of its actor."""
+    last admitted sequence number of its actor and, where the transport authenticated it, the ``sender``."""
     if not 0 <= f.actor_id < spec.num_actors:
         raise RejectedFragment("unknown_actor", f"actor id {f.actor_id}, known 0..{spec.num_actors - 1}")
+    if sender is not None and sender != f.actor_id:
+        raise RejectedFragment("impersonation", f"sender {sender} sent a fragment of actor {f.actor_id}")
     if f.policy_version > learner_version:
         raise RejectedFragment("future_version", f"policy version {f.policy_version} is ahead of the learner's "
                                                  f"{learner_version}")
@@ -104,10 +108,11 @@ class AdmissionGate:
         self.rejected: Counter[str] = Counter()
         self.admitted = 0
 
-    def admit(self, fragment: Fragment, learner_version: int) -> bool:
-        """True when ``fragment`` may train the learner now; otherwise it is counted and dropped."""
+    def admit(self, fragment: Fragment, learner_version: int, sender: int | None = None) -> bool:
+        """True when ``fragment`` (from the authenticated ``sender``, if known) may train the learner now; otherwise
+        it is counted and dropped."""
         try:
-            check_fragment(fragment, self.spec, learner_version, self.last_seq.get(fragment.actor_id))
+            check_fragment(fragment, self.spec, learner_version, self.last_seq.get(fragment.actor_id), sender)
         except RejectedFragment as exc:
             if self.rejected[exc.reason] == 0:
                 log.warning("rejected a fragment (%s); further ones are only counted", exc)

@@ -1,10 +1,12 @@
-"""CurveZMQ on the trajectory stream: keys made per receiver, a ZAP handler that admits one client key, and a
-count of every refused handshake.
+"""CurveZMQ on the trajectory stream: keys made per receiver, a ZAP handler that admits only its senders' keys,
+and a count of every refused handshake.
 
-The receiver makes its own server key pair (the secret never leaves its process) and one client key pair for its
-senders; :class:`Endpoint` carries the address, the server's public key and the client pair to the senders
+The receiver makes its own server key pair (the secret never leaves its process) and one client key pair per
+sender; :class:`Endpoint` carries the address, the server's public key and one sender's pair to that sender
 (through Ray). A peer without them fails the handshake: it is refused before any of its bytes are decoded, and the
-refusal is counted (``refused_handshakes``). Keys are never printed: :class:`Endpoint`'s repr hides them.
+refusal is counted (``refused_handshakes``). Every admitted message carries its sender's index as ZeroMQ's
+``User-Id`` (:func:`sender_of`), so a sender cannot speak for another. Keys are never printed: :class:`Endpoint`'s
+repr hides them.
 """
 from __future__ import annotations
 
@@ -45,27 +47,48 @@ class Endpoint:
         return self.address + (" (curve)" if self.curve else "")
 
 
-class _OneKey:
-    """ZAP credentials provider: admits exactly one client public key."""
+class _KnownKeys:
+    """ZAP credentials provider: admits the senders' client public keys (z85)."""
 
-    def __init__(self, key: bytes) -> None:
-        self.key = key
+    def __init__(self, keys: list[bytes]) -> None:
+        self.keys = set(keys)
 
     def callback(self, domain: str, key: bytes) -> bool:
-        """Whether the z85 client ``key`` is the admitted one."""
-        return key == self.key
+        """Whether the z85 client ``key`` is one of the senders'."""
+        return key in self.keys
+
+
+class _SenderAuthenticator(ThreadAuthenticator):
+    """A ZAP handler whose User-Id for an admitted client key is that sender's index."""
+
+    def __init__(self, ctx: zmq.Context, index: dict[bytes, int]) -> None:
+        super().__init__(ctx, log=_zap_log)
+        self.index = index
+
+    def curve_user_id(self, client_public_key: bytes) -> str:
+        """The sender index of a (raw 32-byte) client key."""
+        return str(self.index[zmq.utils.z85.encode(client_public_key)])
+
+
+def sender_of(frame: object) -> int | None:
+    """The sender index ZeroMQ attached to a received Curve frame (``User-Id``), or None without one."""
+    try:
+        return int(frame.get("User-Id"))  # type: ignore[attr-defined]
+    except (AttributeError, zmq.ZMQError, TypeError, ValueError):
+        return None
 
 
 class CurveServer:
-    """Makes ``sock`` (a fresh socket of ``ctx``, not yet bound) a Curve server with per-run keys, admits only its
-    own client key through a ZAP handler on ``ctx`` (one per context), and counts failed handshakes."""
+    """Makes ``sock`` (a fresh socket of ``ctx``, not yet bound) a Curve server with per-run keys and one client
+    pair for each of ``senders`` senders, admits only those through a ZAP handler on ``ctx`` (one per context), and
+    counts failed handshakes."""
 
-    def __init__(self, ctx: zmq.Context, sock: zmq.Socket) -> None:
+    def __init__(self, ctx: zmq.Context, sock: zmq.Socket, senders: int = 1) -> None:
         server_public, server_secret = zmq.curve_keypair()
-        client_public, client_secret = zmq.curve_keypair()
-        self.auth = ThreadAuthenticator(ctx, log=_zap_log)
+        self.clients = [zmq.curve_keypair() for _ in range(max(1, senders))]
+        self.auth = _SenderAuthenticator(ctx, {public: i for i, (public, _) in enumerate(self.clients)})
         self.auth.start()
-        self.auth.configure_curve_callback(domain="*", credentials_provider=_OneKey(client_public))
+        self.auth.configure_curve_callback(domain="*", credentials_provider=_KnownKeys([p for p, _ in self.clients]))
         sock.curve_secretkey = server_secret
         sock.curve_publickey = server_public
         sock.curve_server = True
@@ -74,12 +97,12 @@ class CurveServer:
                                                 | zmq.EVENT_HANDSHAKE_FAILED_AUTH)
         self._lock = threading.Lock()
         self._refused = 0
-        self.keys = (server_public, client_public, client_secret)
+        self.server_public = server_public
 
-    def endpoint(self, address: str) -> Endpoint:
-        """The :class:`Endpoint` of ``address`` with this server's keys."""
-        server_public, client_public, client_secret = self.keys
-        return Endpoint(address, server_public, client_public, client_secret)
+    def endpoint(self, address: str, sender: int = 0) -> Endpoint:
+        """The :class:`Endpoint` of ``address`` for sender ``sender`` (its own client pair)."""
+        public, secret = self.clients[sender]
+        return Endpoint(address, self.server_public, public, secret)
 
     @property
     def refused(self) -> int:

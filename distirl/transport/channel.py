@@ -17,7 +17,7 @@ from typing import Any
 
 import zmq
 
-from distirl.transport.auth import CurveServer, Endpoint, curve_client
+from distirl.transport.auth import CurveServer, Endpoint, curve_client, sender_of
 from distirl.transport.wire import DEFAULT_MAX_BYTES, MAX_HEADER_BYTES, Message, WireError, decode, encode
 from distirl.types import Fragment
 
@@ -144,23 +144,30 @@ class TrajectoryReceiver:
 
     ``max_bytes`` limits a message (default: ``transport.max_message_bytes``, else the wire format's ceiling);
     ZeroMQ drops a peer whose frame is larger before buffering it. With ``config.curve`` the socket has its own
-    context and ZAP handler, and :attr:`endpoint` carries the keys senders need."""
+    context and ZAP handler, each of ``senders`` senders its own keys (:meth:`endpoint_for`; :attr:`endpoint` is
+    sender 0's), and :attr:`last_sender` says which sender the last message came from."""
 
     def __init__(self, host: str = "127.0.0.1", config: TransportConfig = TransportConfig(),
-                 parse: Callable[[Message], Any] = message_fragment, max_bytes: int | None = None) -> None:
+                 parse: Callable[[Message], Any] = message_fragment, max_bytes: int | None = None,
+                 senders: int = 1) -> None:
         max_bytes = max_bytes or config.max_message_bytes or DEFAULT_MAX_BYTES
         self._ctx = zmq.Context() if config.curve else zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.PULL)
         self._sock.setsockopt(zmq.RCVHWM, config.rcvhwm)
         self._sock.setsockopt(zmq.LINGER, 0)
         self._sock.setsockopt(zmq.MAXMSGSIZE, max_bytes)
-        self.curve = CurveServer(self._ctx, self._sock) if config.curve else None
+        self.curve = CurveServer(self._ctx, self._sock, senders) if config.curve else None
         port = self._sock.bind_to_random_port(f"tcp://{host}")
-        address = f"tcp://{host}:{port}"
-        self.endpoint = self.curve.endpoint(address) if self.curve else Endpoint(address)
+        self.address = f"tcp://{host}:{port}"
+        self.endpoint = self.endpoint_for(0)
+        self.last_sender: int | None = None
         self.max_bytes = max_bytes
         self.decoder = FrameDecoder(max_bytes, parse)
         self.bytes_received = 0
+
+    def endpoint_for(self, sender: int) -> Endpoint:
+        """What sender ``sender`` (0 .. senders - 1) connects with: the address and, with Curve, its own keys."""
+        return self.curve.endpoint(self.address, sender) if self.curve else Endpoint(self.address)
 
     def poll(self, timeout_ms: int) -> bool:
         """True when a message is waiting (within ``timeout_ms``)."""
@@ -172,6 +179,7 @@ class TrajectoryReceiver:
             return None
         frames = self._sock.recv_multipart(copy=False)
         self.bytes_received += sum(len(f.buffer) for f in frames)
+        self.last_sender = sender_of(frames[0]) if self.curve else None
         return self.decoder.accept(frames)
 
     @property
