@@ -163,7 +163,8 @@ def test_shipped_actor_sweeps_are_valid(name, metric, bundles):
 
 
 def test_scaling_report_plots_the_metric_against_the_key(tmp_path):
-    from distirl.actors.sweep import SweepConfig, write_report
+    from distirl.actors.sweep import SweepConfig
+    from distirl.actors.sweep_report import write_report
 
     cfg = SweepConfig(base="x.yaml", params={"workers.num_workers": [1, 2, 4]}, metric="env_steps_per_s",
                       scaling="workers.num_workers")

@@ -10,7 +10,6 @@ writes ``trials.csv``, ``heatmap.png``, ``best.json`` (and ``scaling.png`` for a
 """
 from __future__ import annotations
 
-import csv
 import functools
 import itertools
 import json
@@ -23,6 +22,7 @@ from typing import Any, Literal
 
 import yaml
 
+from distirl.actors.sweep_report import is_grid, override_text, write_report
 from distirl.config import REPO_ROOT, ConfigError, build, load_yaml, to_dict
 
 TrainFn = Callable[..., Path]
@@ -88,13 +88,9 @@ class SweepConfig:
         bad = [k for k in self.heatmap if k not in self.params]
         if bad or len(self.heatmap) not in (0, 2):
             raise ConfigError(f"heatmap: expected two keys of params {sorted(self.params)}, got {self.heatmap}")
-        is_grid = any(_is_grid(s) for s in self.params.values())
-        if is_grid and self.search.lower() not in BASIC_SEARCHERS:
+        has_grid = any(is_grid(s) for s in self.params.values())
+        if has_grid and self.search.lower() not in BASIC_SEARCHERS:
             raise ConfigError(f"search: {self.search!r} cannot run grid params; use search: variant_generator")
-
-
-def _is_grid(spec: Any) -> bool:
-    return isinstance(spec, list) or (isinstance(spec, dict) and "grid" in spec)
 
 
 def _check_spec(key: str, spec: Any) -> None:
@@ -144,17 +140,6 @@ def tune_space(params: dict[str, Any]) -> dict[str, Any]:
         space[key] = tune.grid_search(args) if kind == "grid" else (
             tune.choice(args) if kind == "choice" else getattr(tune, kind)(*args))
     return space
-
-
-def override_text(key: str, value: Any) -> str:
-    """``key=value`` for ``--set``, with floats written so YAML reads them back as floats."""
-    if isinstance(value, float):
-        text = repr(value)
-        if "e" in text and "." not in text:
-            text = text.replace("e", ".0e")
-    else:
-        text = json.dumps(value)
-    return f"{key}={text}"
 
 
 def find_base(base: str, sweep_file: Path) -> Path:
@@ -330,111 +315,3 @@ def trial_rows(cfg: SweepConfig, grid: Any) -> list[dict[str, Any]]:
         rows.append(row)
     rows.sort(key=lambda r: str(r["trial_id"]))
     return rows
-
-
-def _ok(row: dict[str, Any], metric: str) -> bool:
-    v = row.get(metric)
-    return not row["error"] and isinstance(v, (int, float)) and math.isfinite(v)
-
-
-def write_report(root: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Write ``trials.csv``, ``heatmap.png`` and ``best.json``; return the best trial's record."""
-    columns: list[str] = []
-    for row in rows:
-        columns += [k for k in row if k not in columns]
-    with (root / "trials.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, columns)
-        writer.writeheader()
-        writer.writerows(rows)
-    good = [r for r in rows if _ok(r, cfg.metric)]
-    if not good:
-        first = next((r["error"] for r in rows if r["error"]), "no trial reported the metric")
-        raise RuntimeError(f"sweep {root}: every trial failed ({len(rows)} trials); first error: {first}")
-    pick = max if cfg.mode == "max" else min
-    best_row = pick(good, key=lambda r: r[cfg.metric])
-    best = {
-        "metric": cfg.metric,
-        "mode": cfg.mode,
-        "value": best_row[cfg.metric],
-        "params": {k: best_row[k] for k in cfg.params},
-        "overrides": [override_text(k, best_row[k]) for k in cfg.params],
-        "trial_id": best_row["trial_id"],
-        "run_dir": best_row["run_dir"],
-        "summary": {k: v for k, v in best_row.items()
-                    if k not in cfg.params and k not in ("trial_id", "run_dir", "error", "experiment_tag")},
-        "num_trials": len(rows),
-        "num_failed": len(rows) - len(good),
-        "base": cfg.base,
-    }
-    (root / "best.json").write_text(json.dumps(best, indent=2, sort_keys=True, default=str))
-    plot_heatmap(root / "heatmap.png", cfg, good)
-    if cfg.scaling:
-        plot_scaling(root / "scaling.png", cfg, good)
-    return best
-
-
-def plot_scaling(path: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> Path:
-    """The metric (mean over repeats) against the ``scaling`` key, with linear scaling from its smallest value."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    by: dict[float, list[float]] = {}
-    for r in rows:
-        by.setdefault(float(r[cfg.scaling]), []).append(float(r[cfg.metric]))
-    xs = sorted(by)
-    mean = [sum(by[x]) / len(by[x]) for x in xs]
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.plot(xs, mean, "o-", label=cfg.metric)
-    if xs[0] > 0:
-        ax.plot(xs, [mean[0] * x / xs[0] for x in xs], "--", color="grey", label=f"linear in {cfg.scaling}")
-    ax.set_xticks(xs, [f"{x:g}" for x in xs])
-    ax.set(xlabel=cfg.scaling, ylabel=cfg.metric, title=f"{Path(cfg.base).stem}: {cfg.metric} against {cfg.scaling}")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def plot_heatmap(path: Path, cfg: SweepConfig, rows: list[dict[str, Any]]) -> Path:
-    """Metric over two swept keys: a cell grid (mean over repeats) for grids, a scatter otherwise."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    keys = list(cfg.heatmap) or list(cfg.params)[:2]
-    vals = [r[cfg.metric] for r in rows]
-    fig, ax = plt.subplots(figsize=(7, 5.5))
-    if len(keys) == 1:
-        ax.scatter([r[keys[0]] for r in rows], vals)
-        ax.set(xlabel=keys[0], ylabel=cfg.metric)
-    elif all(_is_grid(cfg.params[k]) for k in keys):
-        xv, yv = (sorted({r[k] for r in rows}) for k in keys)
-        cells: dict[tuple[Any, Any], list[float]] = {}
-        for r in rows:
-            cells.setdefault((r[keys[0]], r[keys[1]]), []).append(float(r[cfg.metric]))
-        grid = np.full((len(yv), len(xv)), np.nan)
-        for (x, y), cell in cells.items():
-            grid[yv.index(y), xv.index(x)] = float(np.mean(cell))
-        fig.colorbar(ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis"), ax=ax, label=cfg.metric)
-        label = [f"{v:g}" if isinstance(v, float) else str(v) for v in xv + yv]
-        ax.set_xticks(range(len(xv)), label[:len(xv)], rotation=45)
-        ax.set_yticks(range(len(yv)), label[len(xv):])
-        for (i, j), v in np.ndenumerate(grid):
-            if grid.size <= 400 and np.isfinite(v):
-                ax.text(j, i, f"{v:.3f}", ha="center", va="center", fontsize=6, color="w")
-        ax.set(xlabel=keys[0], ylabel=keys[1])
-    else:
-        sc = ax.scatter([r[keys[0]] for r in rows], [r[keys[1]] for r in rows], c=vals, cmap="viridis")
-        fig.colorbar(sc, ax=ax, label=cfg.metric)
-        ax.set(xlabel=keys[0], ylabel=keys[1])
-    peak = max(vals) if cfg.mode == "max" else min(vals)
-    ax.set_title(f"{cfg.metric} ({cfg.mode} {peak:.4f}) over {len(rows)} trials")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
