@@ -161,7 +161,6 @@ class TrajectoryReceiver:
         self.address = f"tcp://{host}:{port}"
         self.endpoint = self.endpoint_for(0)
         self.last_sender: int | None = None
-        self.max_bytes = max_bytes
         self.decoder = FrameDecoder(max_bytes, parse)
         self.bytes_received = 0
 
