@@ -9,7 +9,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q -U pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,minari]'
 	touch $@
 
 install: $(VENV)/.installed

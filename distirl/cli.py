@@ -1,7 +1,8 @@
 """Command line: ``python launch.py [--config FILE] [--workers N] [--set a.b=v ...] ...``.
 
 Subcommands: ``sweep FILE`` (Ray Tune sweep over any training config), ``record --checkpoint PATH
---episodes N --out FILE`` (demonstrations from a checkpoint's deterministic policy).
+--episodes N --out FILE [--minari-id ID]`` (demonstrations from a checkpoint's deterministic policy, as
+an .npz and/or a local Minari dataset).
 """
 from __future__ import annotations
 
@@ -61,7 +62,11 @@ def record_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="launch.py record", description="Record demonstrations from a checkpoint.")
     p.add_argument("--checkpoint", required=True, help="a run's checkpoints/last.pt (its config.yaml is read)")
     p.add_argument("--episodes", type=positive_int, default=25)
-    p.add_argument("--out", required=True, help="output .npz")
+    p.add_argument("--out", help="output .npz (at least one of --out and --minari-id)")
+    p.add_argument("--minari-id", metavar="ID",
+                   help="also (or instead of --out) write the episodes as the Minari dataset ID, e.g. "
+                        "invertedpendulum/expert-v0, in the local store (MINARI_DATASETS_PATH); train "
+                        "from it with --set imitation.demos=minari:ID (needs the 'minari' extra)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed (episode i uses seed + i)")
     p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
     return p
@@ -86,7 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             a = record_parser().parse_args(argv[1:])
             path, message = record(a.checkpoint, episodes=a.episodes, out=a.out, seed=a.seed,
-                                   stochastic=a.stochastic)
+                                   stochastic=a.stochastic, minari_id=a.minari_id)
             print(message)
         else:
             args = train_parser().parse_args(argv)

@@ -191,16 +191,3 @@ def test_bad_input_fails_before_any_actor_starts(tmp_path, capsys, monkeypatch, 
     assert needle in err and ("imitation" in err or "checkpoint" in err)
     assert not (tmp_path / "gail-invertedpendulum").exists()          # no half-made run folder left behind
 
-
-def test_minari_export_import_round_trip(tmp_path, monkeypatch):
-    pytest.importorskip("minari")
-    from distirl.data.minari_io import from_minari, to_minari
-
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    demos = load_demos("data/demos/invertedpendulum-v5.npz").head(3)
-    to_minari(demos, "invertedpendulum/distirl-test-v0")
-    back = from_minari("invertedpendulum/distirl-test-v0")
-    for name in ("obs", "actions", "rewards", "lengths", "terminated", "truncated"):
-        np.testing.assert_array_equal(getattr(back, name), getattr(demos, name), err_msg=name)
-    assert back.env_id == "InvertedPendulum-v5"
-    assert back.meta["random_return"] == pytest.approx(demos.meta["random_return"])

@@ -32,6 +32,8 @@ import numpy as np
 
 FORMAT_VERSION = 1
 FIELDS = ("obs", "actions", "rewards", "lengths", "terminated", "truncated", "meta")
+MINARI_PREFIX = "minari:"
+"""A demonstration source ``minari:<dataset id>`` names a local Minari dataset (:mod:`distirl.data.minari_io`)."""
 
 
 class DemoError(ValueError):

@@ -20,15 +20,16 @@ import numpy as np
 from distirl.actors.runner import RLJobConfig, run_rl_job
 from distirl.config import REPO_ROOT, ConfigError, RunConfig
 from distirl.data.demos import (
+    MINARI_PREFIX,
     DemoError,
     DemoSet,
     Transitions,
-    load_demos,
     normalized_score,
     random_return,
     record_demos,
     save_demos,
 )
+from distirl.data.minari_io import load_demo_source
 from distirl.envs.make import EnvConfig, make_env, spaces_of
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
 from distirl.irl.airl import AIRL, AIRLConfig
@@ -47,7 +48,8 @@ class ImitationConfig:
 
     demos: str = "data/demos/invertedpendulum-v5.npz"
     """Demonstration file (.npz, see :mod:`distirl.data.demos`); relative paths resolve from the
-    working directory, then from the repository root."""
+    working directory, then from the repository root. ``minari:<dataset id>`` reads that dataset from the
+    local Minari store (``MINARI_DATASETS_PATH``; never downloaded) and validates it the same way."""
     num_trajectories: int = 25
     """Use the first this many trajectories; 0 uses all."""
     bc_warm_start: bool = False
@@ -73,6 +75,12 @@ class ImitationJobConfig(RLJobConfig):
     vail: VAILConfig = VAILConfig()
     airl: AIRLConfig = AIRLConfig()
     bc: BCConfig = BCConfig()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.learner.algorithm == "sac":
+            raise ValueError("gail, vail and airl train an on-policy learner (learner.algorithm: ppo or trpo); "
+                             "learner.algorithm: sac is for job: sac")
 
     def unused_sections(self) -> dict[str, str]:
         """The policy optimiser ``learner.algorithm`` does not pick and the reward learners the job is not."""
@@ -103,7 +111,8 @@ def load_job_demos(env: EnvConfig, imitation: ImitationConfig) -> DemoSet:
     """The demonstrations, validated against the env's spaces; ConfigError naming key and file otherwise."""
     obs_space, act_space = spaces_of(env)
     try:
-        demos = load_demos(resolve_path(imitation.demos), obs_space=obs_space, act_space=act_space, env_id=env.id)
+        source = imitation.demos if imitation.demos.startswith(MINARI_PREFIX) else resolve_path(imitation.demos)
+        demos = load_demo_source(source, obs_space=obs_space, act_space=act_space, env_id=env.id)
     except DemoError as exc:
         raise ConfigError(f"key 'imitation.demos': {exc}") from None
     return demos.head(imitation.num_trajectories) if imitation.num_trajectories else demos
@@ -218,10 +227,11 @@ def run_bc_job(cfg: BCJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
                       "demo_trajectories": demos.num_trajectories, "env_id": cfg.env.id}
 
 
-def record(checkpoint: str | Path, *, episodes: int, out: str | Path, seed: int = 0, stochastic: bool = False
-           ) -> tuple[Path, str]:
+def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = None, seed: int = 0,
+           stochastic: bool = False, minari_id: str | None = None) -> tuple[Path, str]:
     """``launch.py record``: ``episodes`` episodes of a checkpoint's policy (its mean action unless ``stochastic``)
-    saved to ``out``; returns the file and a one-line description."""
+    saved to the .npz ``out`` and/or the local Minari dataset ``minari_id``; returns the .npz (else the
+    dataset's folder) and a one-line description."""
     from distirl.jobs.training import resolve_config
 
     ckpt = Path(checkpoint)
@@ -230,23 +240,47 @@ def record(checkpoint: str | Path, *, episodes: int, out: str | Path, seed: int 
         raise ConfigError(f"--checkpoint {ckpt}: no config.yaml at {config_path} (expected runs/<name>/checkpoints/)")
     if episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {episodes}")
+    if out is None and not minari_id:
+        raise ConfigError("record needs --out FILE.npz, --minari-id ID or both")
+    if minari_id:
+        from distirl.data.minari_io import check_dataset_id
+
+        try:                                    # before recording: extra installed, id well formed and free
+            check_dataset_id(minari_id, exists=False)
+        except DemoError as exc:
+            raise ConfigError(f"--minari-id {minari_id}: {exc}") from None
     _, cfg = resolve_config(config_path)
     weights = load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy)
     policy = ActorCritic(*spaces_of(cfg.env), cfg.policy)
     policy.set_weights(weights)
     env = make_env(cfg.env)
-    command = (f"python launch.py record --checkpoint {checkpoint} --episodes {episodes} "
-               f"--out {out} --seed {seed}" + (" --stochastic" if stochastic else ""))
+    command = (f"python launch.py record --checkpoint {checkpoint} --episodes {episodes}"
+               + (f" --out {out}" if out is not None else "") + (f" --minari-id {minari_id}" if minari_id else "")
+               + f" --seed {seed}" + (" --stochastic" if stochastic else ""))
     try:
         demos = record_demos(policy, env, env_id=cfg.env.id, episodes=episodes, seed=seed,
                              command=command, deterministic=not stochastic)
     finally:
         env.close()
-    path = save_demos(demos, out)
+    written = []
+    path = None
+    if out is not None:
+        path = save_demos(demos, out)
+        written.append(f"{path} ({path.stat().st_size / 1e6:.2f} MB)")
+    if minari_id:
+        from distirl.data.minari_io import check_dataset_id, to_minari
+
+        try:
+            to_minari(demos, minari_id)
+        except DemoError as exc:
+            raise ConfigError(f"--minari-id {minari_id}: {exc}") from None
+        folder = check_dataset_id(minari_id, exists=True)
+        path = path or folder
+        written.append(f"{MINARI_PREFIX}{minari_id} ({folder})")
     r = demos.returns()
-    return path, (f"recorded {demos.num_trajectories} episodes, {demos.num_transitions} steps, return "
-                  f"{r.mean():.1f} +- {r.std():.1f} (random {demos.meta['random_return']:.1f}) -> {path} "
-                  f"({path.stat().st_size / 1e6:.2f} MB)")
+    return Path(path), (f"recorded {demos.num_trajectories} episodes, {demos.num_transitions} steps, return "
+                        f"{r.mean():.1f} +- {r.std():.1f} (random {demos.meta['random_return']:.1f}) -> "
+                        + " and ".join(written))
 
 
 JOBS = {name: Job(config_cls=ImitationJobConfig, run=run_imitation_job) for name in ("gail", "vail", "airl")}
