@@ -17,14 +17,17 @@ from typing import Any
 
 from distirl.config import REPO_ROOT
 
-KEYS = ("eval_return", "env_steps", "train_wall_s", "wall_s", "env_steps_per_s", "restarts", "dropped_messages")
+KEYS = ("eval_return", "env_steps", "train_wall_s", "wall_s", "env_steps_per_s", "restarts", "dropped_messages",
+        "best_eval_return", "best_normalized_score", "normalized_score", "steps_to_0.9", "evd_ratio")
 
 
-def run_once(config: str, overrides: list[str], workers: int | None, out: Path) -> dict[str, Any]:
+def run_once(config: str, overrides: list[str], workers: int | None, out: Path, serial: bool = False) -> dict[str, Any]:
     """One launch.py process; its summary.json plus the wall time of the whole process."""
     cmd = [sys.executable, str(REPO_ROOT / "launch.py"), "--config", config, "--no-progress", "--out", str(out)]
     if workers:
         cmd += ["--workers", str(workers)]
+    if serial:
+        cmd.append("--serial")
     for o in overrides:
         cmd += ["--set", o]
     t0 = time.perf_counter()
@@ -45,16 +48,20 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--workers", type=int)
     p.add_argument("--set", dest="overrides", action="append", default=[])
     p.add_argument("--same-seed", action="store_true")
+    p.add_argument("--serial", action="store_true", help="run each repeat with launch.py --serial")
     args = p.parse_args(argv)
     summaries = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):
             seed = [] if args.same_seed else [f"run.seed={i}"]
-            summaries.append(run_once(args.config, args.overrides + seed + [f"run.name=r{i}"], args.workers, Path(tmp)))
+            summaries.append(run_once(args.config, args.overrides + seed + [f"run.name=r{i}"], args.workers, Path(tmp),
+                                      args.serial))
     out: dict[str, Any] = {"config": args.config, "overrides": args.overrides, "repeats": args.repeats}
     for key in (*KEYS, "process_wall_s"):
         vals = [s[key] for s in summaries if isinstance(s.get(key), (int, float))]
-        if vals:
+        if len(vals) < len(summaries) and key in ("steps_to_0.9",):
+            out[key] = [s.get(key) for s in summaries]       # None where a run never got there
+        elif vals:
             out[f"median_{key}"] = statistics.median(vals)
             out[key] = vals
     print(json.dumps(out))

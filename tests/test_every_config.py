@@ -1,13 +1,14 @@
 """Every shipped config runs end to end for a few steps and its summary.json carries the run contract's keys."""
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 import pytest
 
 from distirl.config import REPO_ROOT, load_yaml
-from distirl.jobs import JobContext
+from distirl.jobs import JOB_MODULES, JobContext, get_job
 from distirl.jobs.training import run_training
 from distirl.runs import CONTRACT_KEYS
 
@@ -16,7 +17,9 @@ CONFIGS = sorted((REPO_ROOT / "configs").glob("*.yaml"))
 POLICY = ["run.total_env_steps=1", "learner.train_batch_size=256", "env.num_envs=2", "rollout.fragment_length=64",
           "eval.episodes=1", "eval.every_updates=1000"]
 SMOKE = {
-    "ppo": POLICY, "trpo": POLICY, "gail": POLICY, "vail": POLICY, "airl": POLICY,
+    "ppo": POLICY, "trpo": POLICY, "reinforce": POLICY, "gail": POLICY, "vail": POLICY, "airl": POLICY,
+    "sac": POLICY + ["sac.learning_starts=64", "sac.batch_size=32"],
+    "dac": POLICY + ["sac.learning_starts=64", "sac.batch_size=32"],
     "bc": ["bc.epochs=1", "eval.episodes=1"],
     "easy21_qlearning": ["train.episodes=2000", "train.eval_every=1000"],
     "easy21_mc": ["train.episodes=2000", "train.eval_every=1000"],
@@ -24,6 +27,7 @@ SMOKE = {
     "mpc": ["env.max_episode_steps=20", "model.hidden=16", "model.epochs=1", "planner.horizon=3",
             "planner.budget=20", "planner.population=10", "train.random_episodes=1", "train.iterations=1",
             "train.eval_episodes=1", "train.heldout_episodes=1"],
+    "gcl": ["gcl.iterations=2", "maxent.iterations=2"],
     "irl_mountaincar": ["mountaincar.samples_per_cell=2", "mountaincar.eval_episodes=2", "mountaincar.mc_rollouts=2"],
 }
 
@@ -54,3 +58,12 @@ def test_every_shipped_config_runs_and_keeps_the_run_contract(tmp_path, path):
     assert not missing, f"{path.name}: summary.json lacks {missing}"
     assert summary["status"] == "completed" and summary["git"]["commit"]
     assert (folder / "config.yaml").is_file() and (folder / "metrics.csv").is_file()
+
+
+def test_every_job_with_workers_takes_the_workers_flag():
+    """``make run`` is ``launch.py --workers 2``: every job whose config has a ``workers`` section must accept it."""
+    for name in JOB_MODULES:
+        job = get_job(name)
+        has_workers = "workers" in {f.name for f in dataclasses.fields(job.config_cls)}
+        if has_workers:
+            assert job.workers == "workers.num_workers", f"job {name!r} has a workers section but refuses --workers"

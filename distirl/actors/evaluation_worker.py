@@ -8,7 +8,8 @@ import numpy as np
 import ray
 
 from distirl.envs.make import EnvConfig, spaces_of
-from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.nets.policy import PolicyConfig
+from distirl.nets.squashed import make_policy
 from distirl.rl.learner import EvalConfig, evaluate_policy
 
 
@@ -17,9 +18,10 @@ class EvaluationWorker:
     """A policy copy and the evaluation protocol of :class:`~distirl.rl.learner.Learner` (same episodes, same
     seeds), for ``(version, weights)`` payloads from the object store."""
 
-    def __init__(self, *, env: EnvConfig, policy: PolicyConfig, evaluation: EvalConfig, seed: int) -> None:
+    def __init__(self, *, env: EnvConfig, policy: PolicyConfig, evaluation: EvalConfig, seed: int,
+                 squashed: bool = False) -> None:
         self.env, self.evaluation, self.seed = env, evaluation, seed
-        self.policy = ActorCritic(*spaces_of(env), policy)
+        self.policy = make_policy(*spaces_of(env), policy, squashed)
 
     def evaluate(self, payload: tuple[int, dict[str, np.ndarray]], episodes: int | None = None) -> tuple[int, float]:
         """``(version, mean return)`` of the weights in ``payload``."""

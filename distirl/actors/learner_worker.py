@@ -8,7 +8,7 @@ import numpy as np
 import ray
 
 from distirl.rl.admission import AdmissionGate, FragmentSpec, rejection_counters
-from distirl.rl.learner import Learner
+from distirl.rl.offpolicy import make_learner
 from distirl.transport.auth import Endpoint
 from distirl.transport.channel import TrajectoryReceiver, TransportConfig, message_limit
 
@@ -28,7 +28,7 @@ class LearnerWorker:
 
     def __init__(self, *, learner_kwargs: dict[str, Any], transport: TransportConfig, multi_node: bool,
                  spec: FragmentSpec) -> None:
-        self.learner = Learner(**learner_kwargs)
+        self.learner = make_learner(**learner_kwargs)
         self.receiver = TrajectoryReceiver(bind_host(multi_node), transport,
                                            max_bytes=message_limit(transport, spec.expected_bytes()),
                                            senders=spec.num_actors)

@@ -16,6 +16,7 @@ from distirl.actors.learner_worker import LearnerWorker
 from distirl.actors.rollout_worker import RolloutWorker
 from distirl.config import ConfigError
 from distirl.rl.admission import SEQ_STRIDE, FragmentSpec
+from distirl.rl.offpolicy import OFF_POLICY
 from distirl.transport.channel import TransportConfig
 
 log = logging.getLogger(__name__)
@@ -82,7 +83,8 @@ class RayBackend:
         evaluation = learner_kwargs.get("evaluation")
         self.evaluator = EvaluationWorker.options(num_cpus=0).remote(
             env=learner_kwargs["env"], policy=learner_kwargs["policy"], evaluation=evaluation,
-            seed=learner_kwargs.get("seed", 0)) if evaluation is not None and evaluation.asynchronous else None
+            seed=learner_kwargs.get("seed", 0), squashed=learner_kwargs["learner"].algorithm in OFF_POLICY,
+        ) if evaluation is not None and evaluation.asynchronous else None
         self.broadcast()
         self.runs = {i: w.run.remote() for i, w in enumerate(self.workers)}
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import gymnasium as gym
+import numpy as np
 
 from distirl.config import ConfigError, RunConfig
 from distirl.envs.make import EnvConfig, spaces_of
@@ -17,8 +18,11 @@ from distirl.nets.checkpoint import load_checkpoint
 from distirl.nets.policy import PolicyConfig
 from distirl.rl.admission import FragmentSpec
 from distirl.rl.learner import EvalConfig, LearnerConfig
+from distirl.rl.offpolicy import OFF_POLICY
 from distirl.rl.ppo import PPOConfig
+from distirl.rl.reinforce import ReinforceConfig
 from distirl.rl.rollout import RolloutConfig
+from distirl.rl.sac import SACConfig
 from distirl.rl.trpo import TRPOConfig
 from distirl.transport.channel import TransportConfig
 
@@ -57,9 +61,14 @@ class WorkersConfig:
                              f"workers.stall_timeout_s ({self.stall_timeout_s})")
 
 
+POLICY_SECTIONS = ("ppo", "trpo", "reinforce", "sac")
+"""Config sections of the policy optimisers, each named like the ``learner.algorithm`` that uses it."""
+
+
 @dataclass(frozen=True)
 class RLJobConfig:
-    """A policy-optimisation job: PPO or TRPO (``learner.algorithm``) on one environment with N rollout workers."""
+    """A policy-optimisation job: PPO, TRPO, REINFORCE or SAC (``learner.algorithm``) on one environment with N rollout
+    workers."""
 
     job: str = "ppo"
     run: RunConfig = RunConfig()
@@ -67,6 +76,8 @@ class RLJobConfig:
     policy: PolicyConfig = PolicyConfig()
     ppo: PPOConfig = PPOConfig()
     trpo: TRPOConfig = TRPOConfig()
+    reinforce: ReinforceConfig = ReinforceConfig()
+    sac: SACConfig = SACConfig()
     rollout: RolloutConfig = RolloutConfig()
     learner: LearnerConfig = LearnerConfig()
     eval: EvalConfig = EvalConfig()
@@ -74,12 +85,12 @@ class RLJobConfig:
     workers: WorkersConfig = WorkersConfig()
 
     def __post_init__(self) -> None:
-        if self.job == "trpo" and self.learner.algorithm != "trpo":
-            raise ValueError(f"job 'trpo' needs learner.algorithm: trpo, got {self.learner.algorithm!r}")
+        if self.job in ("trpo", "reinforce", "sac") and self.learner.algorithm != self.job:
+            raise ValueError(f"job {self.job!r} needs learner.algorithm: {self.job}, got {self.learner.algorithm!r}")
 
     def unused_sections(self) -> dict[str, str]:
-        """The policy optimiser's section that ``learner.algorithm`` does not pick."""
-        return {name: f"learner.algorithm: {name}" for name in ("ppo", "trpo") if name != self.learner.algorithm}
+        """The policy optimisers' sections that ``learner.algorithm`` does not pick."""
+        return {name: f"learner.algorithm: {name}" for name in POLICY_SECTIONS if name != self.learner.algorithm}
 
 
 class Backend(Protocol):
@@ -99,11 +110,15 @@ def backend_kwargs(cfg: RLJobConfig, num_workers: int,
                    learner_extra: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Constructor arguments of the learner and of each sampler (seeds offset by worker index);
     ``learner_extra`` adds learner arguments (reward learner factory, expert data, policy warm start)."""
-    learner_kwargs = dict(env=cfg.env, policy=cfg.policy, ppo=cfg.ppo, trpo=cfg.trpo, learner=cfg.learner,
-                          evaluation=cfg.eval, seed=cfg.run.seed, **(learner_extra or {}))
+    off_policy = cfg.learner.algorithm in OFF_POLICY
+    sections = dict(sac=cfg.sac) if off_policy else dict(ppo=cfg.ppo, trpo=cfg.trpo, reinforce=cfg.reinforce)
+    learner_kwargs = dict(env=cfg.env, policy=cfg.policy, learner=cfg.learner, evaluation=cfg.eval,
+                          seed=cfg.run.seed, **sections, **(learner_extra or {}))
+    random_steps = math.ceil(cfg.sac.learning_starts / num_workers) if off_policy else 0
     sampler_kwargs = [
         dict(env=cfg.env, policy=cfg.policy, rollout=cfg.rollout, actor_id=i, seed=cfg.run.seed + 1000 * (i + 1),
-             fail_at_step=cfg.workers.fail_at_step if i == cfg.workers.fail_worker else -1)
+             fail_at_step=cfg.workers.fail_at_step if i == cfg.workers.fail_worker else -1,
+             squashed=off_policy, random_steps=random_steps)
         for i in range(num_workers)
     ]
     return learner_kwargs, sampler_kwargs
@@ -317,10 +332,21 @@ def _summary(cfg: RLJobConfig, backend: Backend, metrics: dict[str, Any], *, eva
     }
 
 
+def check_off_policy_env(cfg: RLJobConfig) -> None:
+    """SAC's squashed Gaussian needs a flat Box action space with finite bounds; a ConfigError says so."""
+    _, act_space = spaces_of(cfg.env)
+    if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1 or \
+            not (np.isfinite(act_space.low).all() and np.isfinite(act_space.high).all()):
+        raise ConfigError(f"learner.algorithm: {cfg.learner.algorithm} needs a flat Box action space with finite "
+                          f"bounds; env.id {cfg.env.id!r} has {act_space}")
+
+
 def run_rl_job(cfg: RLJobConfig, folder: Any, ctx: Any, learner_extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Entry point of RL jobs: pick the backend from the context, train, close.
 
     Callers validate their inputs (demonstrations, checkpoints) before this starts any actor."""
+    if cfg.learner.algorithm in OFF_POLICY:
+        check_off_policy_env(cfg)
     num_workers = ctx.num_workers(cfg.workers.num_workers)
     backend = make_backend(cfg, num_workers=num_workers, serial=ctx.serial, address=ctx.address,
                            learner_extra=learner_extra)

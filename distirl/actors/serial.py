@@ -6,7 +6,7 @@ import time
 from typing import Any
 
 from distirl.rl.admission import AdmissionGate, FragmentSpec, rejection_counters
-from distirl.rl.learner import Learner
+from distirl.rl.offpolicy import make_learner
 from distirl.rl.rollout import Sampler
 from distirl.transport.channel import FrameDecoder, TransportConfig, fragment_message, message_limit
 from distirl.transport.wire import encode
@@ -19,7 +19,7 @@ class SerialBackend:
 
     def __init__(self, *, learner_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]], spec: FragmentSpec,
                  transport: TransportConfig = TransportConfig(), stall_timeout_s: float = 300.0) -> None:
-        self.learner = Learner(**learner_kwargs)
+        self.learner = make_learner(**learner_kwargs)
         self._sampler_kwargs = sampler_kwargs
         self.samplers = [Sampler(**kw) for kw in sampler_kwargs]
         self.decoder = FrameDecoder(message_limit(transport, spec.expected_bytes()))

@@ -154,14 +154,24 @@ class DemoSet:
         """(K,) undiscounted true return of each trajectory."""
         return np.add.reduceat(self.rewards.astype(np.float64), np.r_[0, np.cumsum(self.lengths)[:-1]])
 
-    def transitions(self) -> Transitions:
-        """All N transitions flat; ``done`` marks the last step of trajectories that terminated."""
+    def transitions(self, subsample: int = 1, seed: int = 0) -> Transitions:
+        """The transitions flat; ``done`` marks the last step of trajectories that terminated. ``subsample`` k > 1
+        keeps every k-th transition of each trajectory from a random start in [0, k) (the GAIL paper's protocol,
+        which Kostrikov et al. follow with k = 20), the starts drawn from ``seed``."""
+        if subsample < 1:
+            raise DemoError(f"{self.source}: subsample must be >= 1, got {subsample}")
         starts = np.r_[0, np.cumsum(self.lengths + 1)[:-1]]
         idx = np.concatenate([s + np.arange(t) for s, t in zip(starts, self.lengths)])
         done = np.zeros(self.num_transitions, bool)
         ends = np.cumsum(self.lengths) - 1
         done[ends] = self.terminated
-        return Transitions(self.obs[idx], self.actions, self.obs[idx + 1], done)
+        if subsample == 1:
+            return Transitions(self.obs[idx], self.actions, self.obs[idx + 1], done)
+        rng = np.random.default_rng(seed)
+        firsts = np.r_[0, np.cumsum(self.lengths)[:-1]]
+        keep = np.concatenate([f + np.arange(int(rng.integers(subsample)), t, subsample)
+                               for f, t in zip(firsts, self.lengths)])
+        return Transitions(self.obs[idx[keep]], self.actions[keep], self.obs[idx[keep] + 1], done[keep])
 
     def head(self, k: int) -> DemoSet:
         """The first ``k`` trajectories (all of them when k exceeds K)."""

@@ -43,6 +43,9 @@ class AdversarialConfig:
     stop_permanent: bool = True
     """True: once stopped, never train it again (the seed's rule); False: skip only the batches
     that it already classifies above the threshold."""
+    absorbing: bool = False
+    """Absorbing states (:mod:`distirl.irl.absorbing`): terminal transitions lead to a learned absorbing state, so
+    the reward applies after a termination too and no reward form gets a free survival bonus."""
 
     def __post_init__(self) -> None:
         if self.disc_updates < 0 or not 0.0 <= self.stop_accuracy <= 1.0:

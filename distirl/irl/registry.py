@@ -7,6 +7,7 @@ from typing import Any, ClassVar, Protocol
 from distirl.config import ConfigError
 from distirl.irl.app import ApprenticeshipLearning
 from distirl.irl.deep_maxent import DeepMaxEntIRL
+from distirl.irl.gcl import GuidedCostLearning
 from distirl.irl.linear import LinearIRL
 from distirl.irl.maxent import MaxEntIRL
 from distirl.irl.mmp import MaximumMarginPlanning
@@ -34,6 +35,7 @@ IRL_ALGORITHMS: dict[str, type] = {
     "mmp": MaximumMarginPlanning,
     "maxent": MaxEntIRL,
     "deep_maxent": DeepMaxEntIRL,
+    "gcl": GuidedCostLearning,
 }
 
 

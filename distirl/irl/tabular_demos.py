@@ -27,17 +27,30 @@ def expert_policy(mdp: TabularMDP, r: np.ndarray, *, kind: str = "optimal", beta
     raise MDPError(f"expert kind must be 'optimal' or 'boltzmann', got {kind!r}")
 
 
-def sample_trajectories(mdp: TabularMDP, pi: np.ndarray, n: int, length: int,
-                        rng: np.random.Generator) -> TabularDemonstrations:
-    """Roll ``n`` trajectories of ``length`` steps from p0 under policy ``pi`` (vectorised over n)."""
+def sample_trajectories(mdp: TabularMDP, pi: np.ndarray, n: int, length: int, rng: np.random.Generator, *,
+                        start: np.ndarray | None = None) -> TabularDemonstrations:
+    """Roll ``n`` trajectories of ``length`` steps from p0 under policy ``pi`` (vectorised over n).
+
+    ``pi`` is stationary (S, A) or time-indexed (T, S, A) with ``T >= length`` (step t acts with ``pi[t]``);
+    ``start`` (n,), where given, holds the initial states instead of draws from p0.
+    """
     S, A = mdp.n_states, mdp.n_actions
-    cum_pi = np.cumsum(pi, axis=1)
+    pi = np.asarray(pi)
+    if pi.shape[-2:] != (S, A) or pi.ndim not in (2, 3) or (pi.ndim == 3 and pi.shape[0] < length):
+        raise MDPError(f"array 'pi' must have shape (S, A) = ({S}, {A}) or (T >= {length}, S, A), got {pi.shape}")
+    cum_pi = np.cumsum(pi, axis=-1)
     cum_P = np.cumsum(mdp.P, axis=2)
     states = np.zeros((n, length), dtype=np.int64)
     actions = np.zeros((n, length), dtype=np.int64)
-    s = np.minimum(np.searchsorted(np.cumsum(mdp.p0), rng.random(n), side="right"), S - 1)
+    if start is None:
+        s = np.minimum(np.searchsorted(np.cumsum(mdp.p0), rng.random(n), side="right"), S - 1)
+    else:
+        s = np.asarray(start, dtype=np.int64)
+        if s.shape != (n,) or s.min(initial=0) < 0 or s.max(initial=0) >= S:
+            raise MDPError(f"array 'start' must hold {n} state indices in [0, {S}), got shape {s.shape}")
     for t in range(length):
-        a = np.minimum((cum_pi[s] < rng.random(n)[:, None]).sum(axis=1), A - 1)
+        cum_pi_t = cum_pi if cum_pi.ndim == 2 else cum_pi[t]
+        a = np.minimum((cum_pi_t[s] < rng.random(n)[:, None]).sum(axis=1), A - 1)
         states[:, t], actions[:, t] = s, a
         s = np.minimum((cum_P[s, a] < rng.random(n)[:, None]).sum(axis=1), S - 1)
     return TabularDemonstrations(states=states, actions=actions)

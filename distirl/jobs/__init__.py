@@ -18,9 +18,12 @@ from distirl.config import ConfigError
 JOB_MODULES: dict[str, str] = {
     "ppo": "distirl.jobs.rl",
     "trpo": "distirl.jobs.rl",
+    "reinforce": "distirl.jobs.rl",
+    "sac": "distirl.jobs.rl",
     "gail": "distirl.jobs.imitation",
     "vail": "distirl.jobs.imitation",
     "airl": "distirl.jobs.imitation",
+    "dac": "distirl.jobs.imitation",
     "bc": "distirl.jobs.imitation",
     "easy21_qlearning": "distirl.jobs.tabular",
     "easy21_mc": "distirl.jobs.tabular",
@@ -32,6 +35,7 @@ JOB_MODULES: dict[str, str] = {
     "irl_mmp": "distirl.jobs.irl",
     "irl_maxent": "distirl.jobs.irl",
     "irl_deep_maxent": "distirl.jobs.irl",
+    "gcl": "distirl.jobs.gcl",
     "mpc": "distirl.jobs.mpc",
 }
 

@@ -31,6 +31,7 @@ from distirl.data.demos import (
 )
 from distirl.data.minari_io import load_demo_source
 from distirl.envs.make import EnvConfig, make_env, spaces_of
+from distirl.irl.absorbing import AbsorbingRewardLearner
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
 from distirl.irl.airl import AIRL, AIRLConfig
 from distirl.irl.bc import BC, BCConfig
@@ -40,6 +41,7 @@ from distirl.jobs import Job
 from distirl.nets.checkpoint import load_checkpoint
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.learner import EvalConfig
+from distirl.rl.offpolicy import OFF_POLICY
 
 
 @dataclass(frozen=True)
@@ -58,15 +60,20 @@ class ImitationConfig:
     """Start the policy from this checkpoint (``checkpoints/last.pt`` of a run with the same policy shape)."""
     target_score: float = 0.0
     """Stop once an evaluation reaches this normalised score; 0 keeps ``eval.target_return``."""
+    subsample: int = 1
+    """Keep every this many expert transitions of each trajectory, from a random start (1 keeps all; the
+    GAIL and DAC papers' few-demonstration protocol uses 20)."""
 
     def __post_init__(self) -> None:
-        if self.num_trajectories < 0 or self.target_score < 0:
-            raise ValueError("imitation.num_trajectories and imitation.target_score must be >= 0")
+        if self.num_trajectories < 0 or self.target_score < 0 or self.subsample < 1:
+            raise ValueError("imitation.num_trajectories and imitation.target_score must be >= 0 and "
+                             "imitation.subsample >= 1")
 
 
 @dataclass(frozen=True)
 class ImitationJobConfig(RLJobConfig):
-    """An adversarial imitation job: the job name (gail, vail, airl) picks the reward learner."""
+    """An adversarial imitation job: the job name (gail, vail, airl) picks the reward learner; ``dac`` is GAIL's
+    discriminator with SAC on a replay buffer (discriminator-actor-critic)."""
 
     job: str = "gail"
     imitation: ImitationConfig = ImitationConfig()
@@ -78,14 +85,21 @@ class ImitationJobConfig(RLJobConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.learner.algorithm == "sac":
-            raise ValueError("gail, vail and airl train an on-policy learner (learner.algorithm: ppo or trpo); "
-                             "learner.algorithm: sac is for job: sac")
+        off_policy = self.learner.algorithm in OFF_POLICY
+        if self.job == "dac" and not off_policy:
+            raise ValueError(f"job 'dac' needs learner.algorithm: sac, got {self.learner.algorithm!r}")
+        if self.job != "dac" and off_policy:
+            raise ValueError(f"{self.job} trains an on-policy learner (learner.algorithm: ppo or trpo); "
+                             "with learner.algorithm: sac use job: dac")
+        if off_policy and (self.imitation.bc_warm_start or self.imitation.init_checkpoint):
+            raise ValueError("imitation.bc_warm_start and imitation.init_checkpoint start an on-policy policy; "
+                             "job 'dac' starts from scratch")
 
     def unused_sections(self) -> dict[str, str]:
         """The policy optimiser ``learner.algorithm`` does not pick and the reward learners the job is not."""
+        used = "gail" if self.job == "dac" else self.job
         return super().unused_sections() | {name: f"job: {name}" for name in ("gail", "vail", "airl")
-                                            if name != self.job}
+                                            if name != used}
 
 
 @dataclass(frozen=True)
@@ -135,11 +149,15 @@ def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig) -> 
 
 
 def make_reward_learner(name: str, *, obs_dim: int, act_dim: int, discrete: bool, config: Any,
-                        schedule: AdversarialConfig, expert: Transitions, seed: int) -> AdversarialRewardLearner:
-    """The reward learner registered as ``name`` (gail, vail, airl), trained on ``schedule``."""
-    cls = {"gail": GAIL, "vail": VAIL, "airl": AIRL}[name]
-    return cls(obs_dim=obs_dim, act_dim=act_dim, config=config, schedule=schedule, expert=expert,
-               discrete=discrete, seed=seed)
+                        schedule: AdversarialConfig, expert: Transitions,
+                        seed: int) -> AdversarialRewardLearner | AbsorbingRewardLearner:
+    """The reward learner of job ``name`` (gail, vail, airl; dac's is GAIL's), trained on ``schedule``, on
+    absorbing-state transitions when ``schedule.absorbing``."""
+    cls = {"gail": GAIL, "vail": VAIL, "airl": AIRL, "dac": GAIL}[name]
+    make = functools.partial(cls, act_dim=act_dim, config=config, schedule=schedule, discrete=discrete, seed=seed)
+    if schedule.absorbing:
+        return AbsorbingRewardLearner(make, expert=expert, obs_dim=obs_dim, obs_clip=config.obs_clip)
+    return make(obs_dim=obs_dim, expert=expert)
 
 
 def init_policy(policy: ActorCritic, *, weights: dict[str, np.ndarray] | None, bc: BCConfig | None,
@@ -181,18 +199,23 @@ def run_imitation_job(cfg: ImitationJobConfig, folder: Any, ctx: Any) -> dict[st
         target = rand + cfg.imitation.target_score * (expert_ret - rand)
         cfg = replace(cfg, eval=replace(cfg.eval, target_return=target))
     discrete = isinstance(act_space, gym.spaces.Discrete)
-    expert = demos.transitions()
+    expert = demos.transitions(cfg.imitation.subsample, cfg.run.seed)
     act_dim = int(act_space.n) if discrete else int(act_space.shape[0])
     factory = functools.partial(make_reward_learner, cfg.job, obs_dim=int(obs_space.shape[0]), act_dim=act_dim,
-                                discrete=discrete, config=getattr(cfg, cfg.job), schedule=cfg.adversarial,
+                                discrete=discrete, config=getattr(cfg, "gail" if cfg.job == "dac" else cfg.job),
+                                schedule=cfg.adversarial,
                                 expert=expert, seed=cfg.run.seed)
     policy_init = None
     if weights is not None or cfg.imitation.bc_warm_start:
         policy_init = functools.partial(init_policy, weights=weights, seed=cfg.run.seed,
                                         bc=cfg.bc if cfg.imitation.bc_warm_start else None, expert=expert)
-    summary = run_rl_job(cfg, folder, ctx, learner_extra=dict(reward_learner=factory, policy_init=policy_init))
+    extra: dict[str, Any] = dict(reward_learner=factory)
+    if policy_init is not None:
+        extra["policy_init"] = policy_init
+    summary = run_rl_job(cfg, folder, ctx, learner_extra=extra)
     summary.update(expert_return=expert_ret, random_return=rand, demo_trajectories=demos.num_trajectories,
-                   demo_transitions=demos.num_transitions, demos=str(cfg.imitation.demos),
+                   demo_transitions=demos.num_transitions, expert_transitions=len(expert),
+                   demos=str(cfg.imitation.demos),
                    normalized_score=normalized_score(summary["eval_return"], rand, expert_ret),
                    **scores(folder.rows, rand, expert_ret))
     last = {}
@@ -211,7 +234,7 @@ def run_bc_job(cfg: BCJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
     from distirl.rl.ppo import PPOConfig
 
     demos = load_job_demos(cfg.env, cfg.imitation)
-    expert = demos.transitions()
+    expert = demos.transitions(cfg.imitation.subsample, cfg.run.seed)
     t0 = time.perf_counter()
     learner = Learner(env=cfg.env, policy=cfg.policy, ppo=PPOConfig(), learner=LearnerConfig(),
                       evaluation=cfg.eval, seed=cfg.run.seed)
@@ -283,5 +306,6 @@ def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = No
                         + " and ".join(written))
 
 
-JOBS = {name: Job(config_cls=ImitationJobConfig, run=run_imitation_job) for name in ("gail", "vail", "airl")}
+JOBS = {name: Job(config_cls=ImitationJobConfig, run=run_imitation_job, workers="workers.num_workers")
+        for name in ("gail", "vail", "airl", "dac")}
 JOBS["bc"] = Job(config_cls=BCJobConfig, run=run_bc_job)

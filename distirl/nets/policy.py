@@ -81,6 +81,17 @@ def mlp(sizes: list[int], activation: str, out_gain: float) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def load_weights(module: nn.Module, weights: dict[str, np.ndarray]) -> None:
+    """Load numpy ``weights`` into ``module``'s state; a missing or misshapen parameter is a ValueError naming it."""
+    state = module.state_dict()
+    for k, v in state.items():
+        if k not in weights:
+            raise ValueError(f"weights lack parameter '{k}'")
+        if tuple(weights[k].shape) != tuple(v.shape):
+            raise ValueError(f"parameter '{k}' has shape {tuple(weights[k].shape)}, expected {tuple(v.shape)}")
+    module.load_state_dict({k: torch.tensor(np.asarray(weights[k])) for k in state})
+
+
 class ActorCritic(nn.Module):
     """pi(a|s) and V(s) on normalised observations."""
 
@@ -158,12 +169,6 @@ class ActorCritic(nn.Module):
 
     def set_weights(self, weights: dict[str, np.ndarray]) -> None:
         """Load :meth:`get_weights` output; names a missing or misshapen parameter on error."""
-        state = self.state_dict()
-        for k, v in state.items():
-            if k not in weights:
-                raise ValueError(f"weights lack parameter '{k}'")
-            if tuple(weights[k].shape) != tuple(v.shape):
-                raise ValueError(f"parameter '{k}' has shape {tuple(weights[k].shape)}, expected {tuple(v.shape)}")
-        self.load_state_dict({k: torch.tensor(np.asarray(weights[k])) for k in state})
+        load_weights(self, weights)
         self.obs_rms.load({k: weights[f"obs_rms.{k}"] for k in ("mean", "var", "count")})
         self._norm_cache = None

@@ -18,6 +18,7 @@ from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.gae import gae
 from distirl.rl.ppo import PPO, PPOConfig
+from distirl.rl.reinforce import REINFORCE, ReinforceConfig
 from distirl.rl.trpo import TRPO, TRPOConfig
 from distirl.types import Batch, Fragment
 
@@ -51,8 +52,8 @@ class RewardLearner(Protocol):
 class LearnerConfig:
     """Batching and staleness rules of the learner."""
 
-    algorithm: Literal["ppo", "trpo"] = "ppo"
-    """Policy optimiser (a registry name: ``ppo`` or ``trpo``)."""
+    algorithm: Literal["ppo", "trpo", "reinforce", "sac"] = "ppo"
+    """Policy optimiser: ``ppo``, ``trpo`` or ``reinforce`` (on-policy), ``sac`` (off-policy, replay buffer)."""
     train_batch_size: int = 4096
     """Environment steps per update (whole fragments are taken, so a batch may be slightly larger)."""
     max_policy_lag: int = 1
@@ -121,10 +122,12 @@ def reward_transitions(fragment: Fragment) -> Transitions:
 
 
 def fragments_to_batch(fragments: list[Fragment], policy: ActorCritic, gamma: float, lam: float,
-                       reward_fn: RewardFn | None = None) -> Batch:
+                       reward_fn: RewardFn | None = None, terminal_value: float | None = None) -> Batch:
     """Flatten fragments into a batch with GAE advantages from the current critic.
 
     ``reward_fn(obs, act, next_obs, done) -> (N,)``, when given, replaces the env reward (IRL).
+    ``terminal_value``, when given, is the value after a termination (an absorbing state's return), bootstrapped
+    there instead of 0.
     """
     obs, acts, lps, advs, rets, vals = [], [], [], [], [], []
     for f in fragments:
@@ -138,7 +141,11 @@ def fragments_to_batch(fragments: list[Fragment], policy: ActorCritic, gamma: fl
         if reward_fn is not None:
             tr = reward_transitions(f)
             rewards = np.asarray(reward_fn(tr.obs, tr.actions, tr.next_obs, tr.done), np.float32).reshape(t, m)
-        adv = gae(rewards, v, nv, f.terminated, f.truncated, gamma, lam)
+        terminated, truncated = f.terminated, f.truncated
+        if terminal_value is not None:          # a termination enters the absorbing state: bootstrap its value
+            nv = np.where(terminated, np.float32(terminal_value), nv)
+            terminated, truncated = np.zeros_like(terminated), terminated | truncated
+        adv = gae(rewards, v, nv, terminated, truncated, gamma, lam)
         obs.append(flat_obs)
         acts.append(f.actions.reshape(t * m, *f.actions.shape[2:]))
         lps.append(f.log_probs.reshape(-1))
@@ -160,6 +167,7 @@ class Learner:
 
     def __init__(self, *, env: EnvConfig, policy: PolicyConfig, ppo: PPOConfig, learner: LearnerConfig,
                  evaluation: EvalConfig = EvalConfig(), seed: int = 0, trpo: TRPOConfig = TRPOConfig(),
+                 reinforce: ReinforceConfig = ReinforceConfig(),
                  reward_learner: Callable[[], RewardLearner] | None = None,
                  policy_init: Callable[[ActorCritic], dict[str, float]] | None = None) -> None:
         torch.set_num_threads(learner.num_threads)
@@ -168,8 +176,11 @@ class Learner:
         obs_space, act_space = spaces_of(env)
         self.policy = ActorCritic(obs_space, act_space, policy)
         if learner.algorithm == "trpo":
-            self.algorithm: PPO | TRPO = TRPO(self.policy, trpo, seed=seed)
+            self.algorithm: PPO | TRPO | REINFORCE = TRPO(self.policy, trpo, seed=seed)
             self.gamma, self.lam = trpo.gamma, trpo.lam
+        elif learner.algorithm == "reinforce":    # lambda = 1: advantages G_t - V(s_t), returns G_t
+            self.algorithm = REINFORCE(self.policy, reinforce)
+            self.gamma, self.lam = reinforce.gamma, 1.0
         else:
             self.algorithm = PPO(self.policy, ppo, seed=seed)
             self.gamma, self.lam = ppo.gamma, ppo.lam
@@ -210,7 +221,11 @@ class Learner:
         for f in fragments:
             self.policy.obs_rms.update(f.obs.reshape(-1, f.obs.shape[-1]))
         self._last_rewards = []
-        batch = fragments_to_batch(fragments, self.policy, self.gamma, self.lam, self.reward_fn)
+        terminal_value = None
+        if self.reward_learner is not None and hasattr(self.reward_learner, "terminal_value"):
+            terminal_value = float(self.reward_learner.terminal_value(self.gamma))
+            reward_metrics["absorbing_value"] = terminal_value
+        batch = fragments_to_batch(fragments, self.policy, self.gamma, self.lam, self.reward_fn, terminal_value)
         metrics = self.algorithm.update(batch)
         metrics.update(reward_metrics)
         if self._last_rewards:

@@ -8,6 +8,7 @@ import torch
 
 from distirl.envs.make import EnvConfig, make_vector_env, spaces_of
 from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.nets.squashed import SquashedGaussianActor, make_policy
 from distirl.types import Fragment
 
 
@@ -34,12 +35,14 @@ class Sampler:
     """Steps ``env.num_envs`` copies with the local policy and returns :class:`Fragment` s."""
 
     def __init__(self, *, env: EnvConfig, policy: PolicyConfig, rollout: RolloutConfig, actor_id: int,
-                 seed: int, fail_at_step: int = -1) -> None:
+                 seed: int, fail_at_step: int = -1, squashed: bool = False, random_steps: int = 0) -> None:
         torch.set_num_threads(1)
         self.actor_id = actor_id
         self.config = rollout
         obs_space, act_space = spaces_of(env)
-        self.policy = ActorCritic(obs_space, act_space, policy)
+        self.policy: ActorCritic | SquashedGaussianActor = make_policy(obs_space, act_space, policy, squashed)
+        self.random_steps = random_steps
+        self._rng = np.random.default_rng(seed)
         self.policy_version = 0
         self.envs = make_vector_env(env)
         self.obs = self.envs.reset(seed=seed)
@@ -69,7 +72,7 @@ class Sampler:
         for t in range(t_len):
             if 0 <= self.fail_at_step <= self.steps:
                 raise FaultInjected(f"worker {self.actor_id}: injected failure at step {self.steps}")
-            a, lp, v = self.policy.act(self.obs)
+            a, lp, v = self.uniform_actions(m) if self.steps < self.random_steps else self.policy.act(self.obs)
             env_a = a if self._low is None else np.clip(a, self._low, self._high)
             next_obs, r, te, tr, true_next = self.envs.step(env_a)
             obs_buf[t], next_buf[t], act_buf[t] = self.obs, true_next, a
@@ -90,6 +93,12 @@ class Sampler:
                         policy_version=self.policy_version, actor_id=self.actor_id, seq=self.seq)
         self.seq += 1
         return frag
+
+    def uniform_actions(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Actions drawn uniformly from the Box (an off-policy learner's warm-up), their log-density, zero values."""
+        a = self._rng.uniform(self._low, self._high, (m, len(self._low))).astype(np.float32)
+        lp = np.full(m, -np.log(self._high - self._low).sum(), np.float32)
+        return a, lp, np.zeros(m, np.float32)
 
     def close(self) -> None:
         """Close the environments."""

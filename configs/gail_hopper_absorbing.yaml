@@ -1,0 +1,45 @@
+# The survival-bias check: configs/gail_hopper.yaml with absorbing states and the sign-neutral reward -logit D
+# (instead of -log D, positive everywhere), so the score it reaches is what imitation earns, not surviving.
+job: gail
+run:
+  name: gail-hopper-absorbing
+  total_env_steps: 3000000
+  checkpoint_every: 10
+env:
+  id: Hopper-v5
+  num_envs: 8
+rollout:
+  fragment_length: 256
+learner:
+  train_batch_size: 4096
+  max_policy_lag: 1
+adversarial:
+  disc_updates: 2
+  absorbing: true
+  stop_accuracy: 0.8
+  stop_permanent: false
+ppo:
+  lr: 0.0003
+  epochs: 10
+  minibatch_size: 128
+  gamma: 0.99
+  lam: 0.95
+  clip: 0.2
+  vf_clip: 0.0
+  ent_coef: 0.001
+policy:
+  hidden: [64, 64]
+  activation: tanh
+imitation:
+  demos: data/demos/hopper-v5.npz
+  num_trajectories: 25
+gail:
+  hidden: [100, 100]
+  reward_form: logit
+  minibatch_size: 512
+  lr: 0.0003
+eval:
+  every_updates: 10
+  episodes: 10
+workers:
+  num_workers: 2

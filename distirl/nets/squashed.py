@@ -1,0 +1,105 @@
+"""Soft actor-critic networks: a tanh-squashed Gaussian actor and twin Q critics (Haarnoja et al. 2018)."""
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+from torch.distributions import Normal
+
+from distirl.nets.policy import ActorCritic, PolicyConfig, load_weights
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+def plain_mlp(sizes: list[int], activation: str) -> nn.Sequential:
+    """An MLP with torch's default initialisation (as SAC implementations use)."""
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(act())
+    return nn.Sequential(*layers)
+
+
+def tanh_log_det_jacobian(u: torch.Tensor) -> torch.Tensor:
+    """log |d tanh(u) / du| = log(1 - tanh(u)^2), summed over the last axis, in the stable form
+    2 (log 2 - u - softplus(-2u))."""
+    return (2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
+
+
+class SquashedGaussianActor(nn.Module):
+    """pi(a|s): a = c + h * tanh(u), u ~ N(mu(s), sigma(s)), mapped onto the Box [c - h, c + h].
+
+    Exposes the sampler's policy interface (``act``, ``get_weights``, ``set_weights``, ``discrete``, ``act_dim``);
+    observations are used raw (no normaliser)."""
+
+    discrete = False
+
+    def __init__(self, obs_space: gym.Space, act_space: gym.Space, config: PolicyConfig = PolicyConfig()) -> None:
+        super().__init__()
+        if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+            raise ValueError(f"observation space must be a flat Box, got {obs_space}")
+        if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1:
+            raise ValueError(f"a squashed Gaussian policy needs a flat Box action space, got {act_space}")
+        if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
+            raise ValueError(f"a squashed Gaussian policy needs finite action bounds, got {act_space}")
+        self.obs_dim, self.act_dim = int(obs_space.shape[0]), int(act_space.shape[0])
+        hidden = list(config.hidden)
+        self.body = plain_mlp([self.obs_dim, *hidden], config.activation)
+        self.body.append({"tanh": nn.Tanh, "relu": nn.ReLU}[config.activation]())
+        self.mu = nn.Linear(hidden[-1], self.act_dim)
+        self.log_std = nn.Linear(hidden[-1], self.act_dim)
+        low, high = np.asarray(act_space.low, np.float32), np.asarray(act_space.high, np.float32)
+        self.register_buffer("act_center", torch.as_tensor((high + low) / 2))
+        self.register_buffer("act_scale", torch.as_tensor((high - low) / 2))
+
+    def forward(self, obs: torch.Tensor, deterministic: bool = False,
+                generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action u = mu + sigma * eps in the env's bounds and its log-probability (B,);
+        ``eps`` comes from ``generator`` (torch's global one when None)."""
+        h = self.body(obs)
+        mu = self.mu(h)
+        log_std = torch.clamp(self.log_std(h), LOG_STD_MIN, LOG_STD_MAX)
+        dist = Normal(mu, log_std.exp())
+        u = mu if deterministic else mu + dist.stddev * torch.randn(mu.shape, generator=generator)
+        log_prob = dist.log_prob(u).sum(-1) - tanh_log_det_jacobian(u) - torch.log(self.act_scale).sum()
+        return self.act_center + self.act_scale * torch.tanh(u), log_prob
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Actions, log-probabilities and (zero) values for a batch of raw observations."""
+        a, lp = self(torch.as_tensor(obs, dtype=torch.float32), deterministic)
+        return a.numpy(), lp.numpy(), np.zeros(len(a), np.float32)
+
+    def get_weights(self) -> dict[str, np.ndarray]:
+        """Parameters as numpy arrays (one policy version)."""
+        return {k: v.detach().cpu().numpy().copy() for k, v in self.state_dict().items()}
+
+    def set_weights(self, weights: dict[str, np.ndarray]) -> None:
+        """Load :meth:`get_weights` output; names a missing or misshapen parameter on error."""
+        load_weights(self, weights)
+
+
+class TwinQ(nn.Module):
+    """Two independent Q(s, a) networks; ``forward`` returns both, (B,) each."""
+
+    def __init__(self, obs_dim: int, act_dim: int, config: PolicyConfig = PolicyConfig()) -> None:
+        super().__init__()
+        sizes = [obs_dim + act_dim, *config.hidden, 1]
+        self.q1, self.q2 = plain_mlp(sizes, config.activation), plain_mlp(sizes, config.activation)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = torch.cat([obs, act], -1)
+        return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
+
+
+def make_policy(obs_space: gym.Space, act_space: gym.Space, config: PolicyConfig,
+                squashed: bool = False) -> ActorCritic | SquashedGaussianActor:
+    """The policy a sampler or evaluator runs: SAC's squashed Gaussian, or the on-policy actor-critic."""
+    if squashed:
+        return SquashedGaussianActor(obs_space, act_space, config)
+    return ActorCritic(obs_space, act_space, config)

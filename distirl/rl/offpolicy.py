@@ -1,0 +1,176 @@
+"""The off-policy learner: admitted fragments go into a replay buffer and each received environment step pays for
+``sac.updates_per_step`` SAC gradient steps on uniform minibatches (the replay-ratio rule)."""
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+
+from distirl.data.demos import Transitions
+from distirl.envs.make import EnvConfig, spaces_of
+from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
+from distirl.nets.policy import PolicyConfig
+from distirl.nets.squashed import SquashedGaussianActor
+from distirl.rl.learner import EvalConfig, Learner, LearnerConfig, RewardLearner, evaluate_policy, reward_transitions
+from distirl.rl.replay import FIELDS, ReplayBuffer
+from distirl.rl.sac import SAC, SACConfig
+from distirl.types import Fragment
+
+OFF_POLICY = ("sac",)
+"""``learner.algorithm`` values served by :class:`OffPolicyLearner`."""
+
+
+def gradient_steps_owed(added_before: int, added_after: int, learning_starts: int, ratio: float) -> float:
+    """Gradient steps earned by the steps numbered ``added_before .. added_after`` (counted from the run's start):
+    ``ratio`` per step beyond the first ``learning_starts``."""
+    return ratio * max(0, added_after - max(learning_starts, added_before))
+
+
+class OffPolicyLearner:
+    """Holds the actor, the SAC update and the replay buffer; the same interface as
+    :class:`~distirl.rl.learner.Learner`, so both backends drive it unchanged.
+
+    A policy version is ``learner.train_batch_size`` received steps: the learner then takes the gradient steps
+    they paid for and the driver broadcasts the new weights. Nothing is dropped for policy lag (off-policy data
+    stays useful); workers are still throttled by the credit rule, so they cannot run far ahead of the updates."""
+
+    def __init__(self, *, env: EnvConfig, policy: PolicyConfig, sac: SACConfig, learner: LearnerConfig,
+                 evaluation: EvalConfig = EvalConfig(), seed: int = 0,
+                 reward_learner: Callable[[], RewardLearner] | None = None) -> None:
+        torch.set_num_threads(learner.num_threads)
+        torch.manual_seed(seed)
+        self.env_config, self.config, self.sac_config, self.eval_config, self.seed = env, learner, sac, evaluation, seed
+        obs_space, act_space = spaces_of(env)
+        self.policy = SquashedGaussianActor(obs_space, act_space, policy)
+        self.reward_learner = reward_learner() if reward_learner is not None else None
+        # a reward learner with absorbing states keeps indicator-augmented rows (and their self-loops) in the buffer
+        self.augment = getattr(self.reward_learner, "augment", None)
+        self.algorithm = SAC(self.policy, sac, policy, seed=seed, absorbing=self.augment is not None)
+        self.buffer = ReplayBuffer(sac.buffer_size, self.policy.obs_dim + int(self.augment is not None),
+                                   self.policy.act_dim)
+        self.rng = np.random.default_rng(seed)
+        self.version = 0
+        self.env_steps = 0
+        self.trained_steps = 0
+        self.gradient_steps = 0
+        self.dropped_stale = 0          # always 0: kept for the shared metrics
+        self.pending_steps = 0          # received since the last version
+        self._owed = 0.0
+        self._lags: list[int] = []
+        self.episode_returns: deque[float] = deque(maxlen=100)
+        self.episodes = 0
+
+    def add(self, fragment: Fragment) -> bool:
+        """Store every transition of ``fragment`` in the replay buffer; always True."""
+        tr = reward_transitions(fragment)
+        rewards = fragment.rewards.reshape(-1)
+        if self.reward_learner is not None:     # relabelled at sampling time; the env's reward is never used
+            tr = tr if self.augment is None else self.augment(tr)
+            rewards = np.zeros(len(tr), np.float32)
+        before = self.env_steps
+        self.buffer.add(tr.obs, tr.actions, rewards, tr.next_obs, tr.done.astype(np.float32))
+        self.env_steps += fragment.num_steps
+        self.pending_steps += fragment.num_steps
+        self._owed += gradient_steps_owed(before, self.env_steps, self.sac_config.learning_starts,
+                                          self.sac_config.updates_per_step)
+        self._lags.append(self.version - fragment.policy_version)
+        self.episode_returns.extend(fragment.episode_returns.tolist())
+        self.episodes += len(fragment.episode_returns)
+        return True
+
+    def ready(self) -> bool:
+        """A version's worth of new steps has arrived."""
+        return self.pending_steps >= self.config.train_batch_size
+
+    def minibatch(self) -> dict[str, torch.Tensor]:
+        """A uniform minibatch from the replay buffer, as tensors; rewards from the reward learner when there is
+        one (relabelled now, with its current parameters)."""
+        b = self.buffer.sample(self.sac_config.batch_size, self.rng)
+        if self.reward_learner is not None:
+            b["rewards"] = self.reward_learner.reward(b["obs"], b["actions"], b["next_obs"], b["terminated"] > 0.5) \
+                if self.augment is None else self.reward_learner.reward_augmented(b["obs"], b["actions"], b["next_obs"])
+            b["rewards"] = np.asarray(b["rewards"], np.float32)
+        return {f: torch.from_numpy(b[f]) for f in FIELDS}
+
+    def train_reward_learner(self) -> dict[str, float]:
+        """One schedule of the reward learner on a uniform replay sample of ``learner.train_batch_size`` rows
+        against the expert data (DAC's discriminator step)."""
+        b = self.buffer.sample(self.config.train_batch_size, self.rng)
+        batch = Transitions(obs=b["obs"], actions=b["actions"], next_obs=b["next_obs"], done=b["terminated"] > 0.5)
+        if self.augment is None:
+            return self.reward_learner.update(batch, None)
+        return self.reward_learner.update_augmented(batch)
+
+    def update(self) -> dict[str, float]:
+        """The gradient steps the new steps paid for; bumps the policy version."""
+        n = int(self._owed)
+        self._owed -= n
+        reward_metrics = self.train_reward_learner() if self.reward_learner is not None else {}
+        sums: dict[str, float] = {}
+        for _ in range(n):
+            for k, v in self.algorithm.update(self.minibatch()).items():
+                sums[k] = sums.get(k, 0.0) + v
+        metrics = {k: v / n for k, v in sums.items()} | reward_metrics
+        self.gradient_steps += n
+        self.trained_steps += self.pending_steps
+        self.version += 1
+        learning = max(1, self.env_steps - self.sac_config.learning_starts)
+        metrics.update(policy_version=self.version, batch_steps=self.pending_steps, gradient_steps=self.gradient_steps,
+                       updates_per_env_step=self.gradient_steps / learning if self.gradient_steps else 0.0,
+                       replay_size=len(self.buffer), mean_policy_lag=float(np.mean(self._lags)) if self._lags else 0.0,
+                       env_steps=self.env_steps, dropped_stale=0, episodes=self.episodes)
+        if self.episode_returns:
+            metrics["train_return"] = float(np.mean(self.episode_returns))
+        self.pending_steps, self._lags = 0, []
+        return metrics
+
+    def weights(self) -> dict[str, np.ndarray]:
+        """The actor's weights (what workers and the evaluator need)."""
+        return self.policy.get_weights()
+
+    def evaluate(self, episodes: int | None = None) -> float:
+        """Mean true return of the deterministic (tanh of the mean) policy over fresh evaluation episodes."""
+        return evaluate_policy(self.policy, self.env_config, episodes=episodes or self.eval_config.episodes,
+                               first_seed=self.seed + self.eval_config.seed_offset)
+
+    def state(self) -> bytes:
+        """Checkpoint bytes: actor, critics, temperature, optimisers, counters, sampling RNG and (with
+        ``sac.checkpoint_buffer``) the replay buffer."""
+        ckpt: dict[str, Any] = {
+            "weights": self.weights(), "sac": self.algorithm.state(), "version": self.version,
+            "env_steps": self.env_steps, "trained_steps": self.trained_steps, "episodes": self.episodes,
+            "gradient_steps": self.gradient_steps, "dropped_stale": 0, "owed": self._owed,
+            "rng": self.rng.bit_generator.state,
+            "architecture": {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}}
+        if self.sac_config.checkpoint_buffer:
+            ckpt["replay"] = self.buffer.state()
+        if self.reward_learner is not None:
+            ckpt["reward_learner"] = self.reward_learner.state()
+        return checkpoint_bytes(ckpt)
+
+    def load_state(self, data: bytes, source: str = "checkpoint") -> None:
+        """Restore :meth:`state` (no code runs while loading); a corrupt checkpoint or one of another
+        architecture is a ValueError naming ``source`` or the parameter."""
+        ckpt: dict[str, Any] = load_checkpoint(data, source)
+        if "sac" not in ckpt:
+            raise ValueError(f"{source}: not a checkpoint of an off-policy (sac) learner")
+        self.policy.set_weights(ckpt["weights"])
+        self.algorithm.load_state(ckpt["sac"])
+        for key in ("version", "env_steps", "trained_steps", "episodes", "gradient_steps"):
+            setattr(self, key, int(ckpt[key]))
+        self._owed = float(ckpt["owed"])
+        self.rng.bit_generator.state = ckpt["rng"]
+        if "replay" in ckpt:
+            self.buffer.load_state(ckpt["replay"])
+        if self.reward_learner is not None and "reward_learner" in ckpt:
+            self.reward_learner.load_state(ckpt["reward_learner"])
+
+
+def make_learner(**kwargs: Any) -> Learner | OffPolicyLearner:
+    """The learner ``learner.algorithm`` names: :class:`OffPolicyLearner` for ``sac``, else the on-policy one."""
+    if kwargs["learner"].algorithm in OFF_POLICY:
+        return OffPolicyLearner(**kwargs)
+    return Learner(**kwargs)
