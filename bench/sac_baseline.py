@@ -87,13 +87,55 @@ def run(config: str, seed: int, target: float) -> dict[str, Any]:
     return summary
 
 
+def update_cost(config: str, steps: int, repeats: int) -> dict[str, Any]:
+    """Milliseconds per gradient step of our SAC and SB3's at the config's widths and batch, on a buffer of random
+    transitions, interleaved repeats on one torch thread each."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC as SB3SAC
+
+    from distirl.nets.squashed import SquashedGaussianActor
+    from distirl.rl.sac import SAC
+
+    _, cfg = resolve_config(config)
+    torch.set_num_threads(1)
+    env = gym.make(cfg.env.id)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    ours = SAC(SquashedGaussianActor(env.observation_space, env.action_space, cfg.policy), cfg.sac, cfg.policy)
+    rng = np.random.default_rng(0)
+    b = cfg.sac.batch_size
+    batch = {"obs": torch.randn(b, obs_dim), "actions": torch.rand(b, act_dim) * 2 - 1, "rewards": torch.randn(b),
+             "next_obs": torch.randn(b, obs_dim), "terminated": torch.zeros(b)}
+    sb3 = SB3SAC("MlpPolicy", env, batch_size=b, learning_rate=cfg.sac.lr, buffer_size=10_000, device="cpu",
+                 policy_kwargs={"net_arch": list(cfg.policy.hidden)}, verbose=0)
+    for _ in range(2_000):
+        o = rng.normal(size=(1, obs_dim)).astype(np.float32)
+        sb3.replay_buffer.add(o, o, rng.uniform(-1, 1, (1, act_dim)), rng.normal(size=1), np.zeros(1), [{}])
+    sb3._logger = __import__("stable_baselines3.common.logger", fromlist=["configure"]).configure(None, [])
+    ours_ms, sb3_ms = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            ours.update(batch)
+        ours_ms.append(1000 * (time.perf_counter() - t0) / steps)
+        t0 = time.perf_counter()
+        sb3.train(gradient_steps=steps, batch_size=b)
+        sb3_ms.append(1000 * (time.perf_counter() - t0) / steps)
+    return {"config": config, "ms_per_step_ours": ours_ms, "ms_per_step_sb3": sb3_ms,
+            "ratio_sb3_over_ours": float(np.median(sb3_ms) / np.median(ours_ms)), "cpu": cpu_info()}
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--config", default="configs/sac_hopper.yaml")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--target", type=float, default=3000.0, help="eval return whose first reach is reported")
+    parser.add_argument("--update-cost", type=int, default=0, metavar="STEPS",
+                        help="instead of training: time STEPS gradient steps of ours and of SB3's, interleaved")
+    parser.add_argument("--repeats", type=int, default=3, help="with --update-cost: interleaved repeats")
     args = parser.parse_args(argv)
-    summary = run(args.config, args.seed, args.target)
+    summary = update_cost(args.config, args.update_cost, args.repeats) if args.update_cost else \
+        run(args.config, args.seed, args.target)
     print(json.dumps(summary))
     return summary
 

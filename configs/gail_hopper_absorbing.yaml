@@ -3,7 +3,7 @@
 job: gail
 run:
   name: gail-hopper-absorbing
-  total_env_steps: 3000000
+  total_env_steps: 1500000
   checkpoint_every: 10
 env:
   id: Hopper-v5
@@ -33,6 +33,7 @@ policy:
 imitation:
   demos: data/demos/hopper-v5.npz
   num_trajectories: 25
+  target_score: 0.9
 gail:
   hidden: [100, 100]
   reward_form: logit
