@@ -13,6 +13,7 @@ from distirl.actors.runner import make_backend
 from distirl.cli import main
 from distirl.jobs.training import resolve_config
 from distirl.nets.checkpoint import load_checkpoint
+from distirl.rl.admission import SEQ_STRIDE
 from distirl.runs import RunFolder
 from distirl.transport.channel import TrajectorySender
 from distirl.transport.wire import Message, encode
@@ -63,12 +64,14 @@ def test_serial_worker_fault_is_restarted(tmp_path):
                                                           "learner.train_batch_size=1024"])
     backend = make_backend(cfg, num_workers=2, serial=True, address=None)
     try:
-        versions = [backend.train_step()["policy_version"] for _ in range(3)]
+        metrics = [backend.train_step() for _ in range(3)]
         backend.broadcast()
     finally:
         backend.close()
-    assert versions == [1, 2, 3]
+    assert [m["policy_version"] for m in metrics] == [1, 2, 3]
     assert backend.restarts == 1
+    assert metrics[-1].get("rejected_replayed_seq", 0) == 0      # the new incarnation's fragments are admitted
+    assert backend.samplers[1].seq > SEQ_STRIDE
 
 
 @pytest.mark.ray

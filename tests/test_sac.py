@@ -111,8 +111,9 @@ def test_replay_buffer_is_a_ring_of_the_newest_transitions():
         total += n
     ref = ref[-50:]
     state = buf.state()
-    np.testing.assert_array_equal(state["obs"], np.stack([o for o, _ in ref]))
-    np.testing.assert_array_equal(state["rewards"], np.array([r for _, r in ref]))
+    oldest_first = (state["cursor"] + np.arange(50)) % 50
+    np.testing.assert_array_equal(state["obs"][oldest_first], np.stack([o for o, _ in ref]))
+    np.testing.assert_array_equal(state["rewards"][oldest_first], np.array([r for _, r in ref]))
     assert len(buf) == 50 and state["added"] == total
     sample = buf.sample(1000, np.random.default_rng(1))
     assert sample["index"].min() >= 0 and sample["index"].max() < 50
@@ -121,6 +122,14 @@ def test_replay_buffer_is_a_ring_of_the_newest_transitions():
     back.load_state(state)
     for f in ("obs", "rewards", "next_obs"):
         np.testing.assert_array_equal(back.state()[f], state[f])
+    for rng_seed in (5, 6):                 # the same sampled indices mean the same rows after a restore
+        a, b = buf.sample(64, np.random.default_rng(rng_seed)), back.sample(64, np.random.default_rng(rng_seed))
+        np.testing.assert_array_equal(a["obs"], b["obs"])
+    small = ReplayBuffer(20, 2, 1)          # another capacity: the newest 20, oldest first
+    small.load_state(state)
+    kept = small.state()
+    np.testing.assert_array_equal(kept["rewards"][(kept["cursor"] + np.arange(20)) % 20],
+                                  np.array([r for _, r in ref[-20:]]))
     with pytest.raises(ValueError, match="field 'obs'"):
         ReplayBuffer(50, 3, 1).load_state(state)
 

@@ -183,6 +183,11 @@ def best_logged_eval(rows: list[dict[str, Any]]) -> tuple[float, tuple[int, int]
 def read_resume_checkpoint(ckpt: Path) -> bytes:
     """The bytes of ``ckpt`` for ``--resume``, checked to load as plain data; a ConfigError names the file and
     offers the previous checkpoint where one is kept."""
+    return _read_checkpoint(ckpt)[0]
+
+
+def _read_checkpoint(ckpt: Path) -> tuple[bytes, dict[str, Any]]:
+    """:func:`read_resume_checkpoint`'s bytes and the tree they hold."""
     prev = previous_path(ckpt)
     offer = f"; the previous checkpoint {prev} is kept: copy it over {ckpt.name} to resume from it" \
         if prev.is_file() else ""
@@ -190,10 +195,12 @@ def read_resume_checkpoint(ckpt: Path) -> bytes:
         raise ConfigError(f"--resume: no checkpoint at {ckpt}{offer}")
     data = ckpt.read_bytes()
     try:
-        load_checkpoint(data, str(ckpt))
+        tree = load_checkpoint(data, str(ckpt))
     except ValueError as exc:
         raise ConfigError(f"--resume: {exc}{offer}") from None
-    return data
+    if not isinstance(tree, dict):
+        raise ConfigError(f"--resume: {ckpt} holds no learner state{offer}")
+    return data, tree
 
 
 def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | None = None,
@@ -202,19 +209,28 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
 
     ``checkpoints/last.pt`` holds the latest state, ``checkpoints/best.pt`` the state at the best evaluation (both
     written atomically). On SIGINT / SIGTERM a last checkpoint is written and :class:`Interrupted` carries the
-    summary so far."""
+    summary so far.
+
+    With ``resume``, the backend restores ``last.pt`` and the update count (the cadence of ``eval.every_updates``
+    and ``run.checkpoint_every``) continues from its policy version, one per update. The serial backend then
+    continues bit for bit (:mod:`distirl.actors.serial`); the Ray backend restores the learner only: its workers
+    are separate, asynchronous processes that start fresh episodes."""
     raise_on_signals()          # again: joining Ray may have replaced the handlers
     run = cfg.run
     ckpt = folder.checkpoints / "last.pt"
+    updates0 = 0
     if resume is not None:
-        backend.load_state(read_resume_checkpoint(ckpt))
+        data, tree = _read_checkpoint(ckpt)
+        backend.load_state(data)
+        updates0 = int(tree.get("version", 0))
+        del data, tree
     start = time.perf_counter()
     env_steps0 = int(folder.rows[-1]["env_steps"] or 0) if resume is not None and folder.rows else 0
     bar = _progress(run.total_env_steps, env_steps0, progress)
     metrics: dict[str, Any] = {}
     best, best_at = best_logged_eval(folder.rows) if resume is not None else (-math.inf, (env_steps0, 0))
     evals = Evaluations(backend, folder.checkpoints / "best.pt", best, best_at)
-    last_eval, updates, env_steps = math.nan, 0, env_steps0
+    last_eval, updates, env_steps = math.nan, updates0, env_steps0
     try:
         while env_steps < run.total_env_steps:
             metrics = backend.train_step()
@@ -252,7 +268,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
         write_atomic(ckpt, backend.state())
         wall = time.perf_counter() - start
         exc.summary = _summary(cfg, backend, metrics, eval_return=last_eval, best=evals.best, best_at=evals.best_at,
-                               env_steps=env_steps, env_steps0=env_steps0, wall=wall, updates=updates)
+                               env_steps=env_steps, env_steps0=env_steps0, wall=wall, updates=updates - updates0)
         raise
     finally:
         if bar is not None:
@@ -262,7 +278,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     folder.log(env_steps, {"env_steps": env_steps, "eval_return": final_eval, "policy_version": version})
     folder.plot("eval_return", x="step", title=f"{cfg.job} on {cfg.env.id}")
     return _summary(cfg, backend, metrics, eval_return=final_eval, best=evals.best, best_at=evals.best_at,
-                    env_steps=env_steps, env_steps0=env_steps0, wall=wall, updates=updates)
+                    env_steps=env_steps, env_steps0=env_steps0, wall=wall, updates=updates - updates0)
 
 
 class Evaluations:

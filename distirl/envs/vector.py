@@ -6,9 +6,12 @@ true final observation of each finished episode directly.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from distirl.envs.snapshot import env_state, set_env_state
 
 
 class VectorEnv:
@@ -43,6 +46,19 @@ class VectorEnv:
                 obs, _ = env.reset()
             self._obs[i] = obs
         return self._obs.copy(), rewards, terminated, truncated, final
+
+    def state(self) -> list[dict[str, Any]]:
+        """Every copy's :func:`~distirl.envs.snapshot.env_state` (a SnapshotError for an unsupported env)."""
+        return [env_state(env) for env in self.envs]
+
+    def load_state(self, states: list[dict[str, Any]], obs: np.ndarray) -> None:
+        """Restore :meth:`state` output and the current observations ``obs`` (M, obs_dim)."""
+        if len(states) != self.num_envs or np.shape(obs) != self._obs.shape:
+            raise ValueError(f"vector env state of {len(states)} copies, observations {np.shape(obs)}; this one has "
+                             f"{self.num_envs} copies, observations {self._obs.shape}")
+        for env, s in zip(self.envs, states):
+            set_env_state(env, s)
+        self._obs[...] = obs
 
     def close(self) -> None:
         """Close every copy."""

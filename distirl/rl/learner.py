@@ -277,11 +277,14 @@ class Learner:
                                first_seed=self.seed + self.eval_config.seed_offset)
 
     def state(self) -> bytes:
-        """Checkpoint bytes: weights, optimiser, counters."""
+        """Checkpoint bytes: weights, optimiser, counters and the update's minibatch RNG (PPO, TRPO)."""
         ckpt = {"weights": self.weights(), "optimizer": self.algorithm.optimizer.state_dict(),
                 "version": self.version, "env_steps": self.env_steps, "trained_steps": self.trained_steps,
                 "episodes": self.episodes, "dropped_stale": self.dropped_stale,
                 "architecture": {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}}
+        rng = getattr(self.algorithm, "rng", None)
+        if rng is not None:
+            ckpt["algorithm_rng"] = rng.bit_generator.state
         if self.reward_learner is not None:
             ckpt["reward_learner"] = self.reward_learner.state()
         return checkpoint_bytes(ckpt)
@@ -294,5 +297,7 @@ class Learner:
         self.algorithm.optimizer.load_state_dict(ckpt["optimizer"])
         for key in ("version", "env_steps", "trained_steps", "episodes", "dropped_stale"):
             setattr(self, key, int(ckpt[key]))
+        if "algorithm_rng" in ckpt and getattr(self.algorithm, "rng", None) is not None:
+            self.algorithm.rng.bit_generator.state = ckpt["algorithm_rng"]
         if self.reward_learner is not None and "reward_learner" in ckpt:
             self.reward_learner.load_state(ckpt["reward_learner"])

@@ -56,16 +56,25 @@ class ReplayBuffer:
         return out
 
     def state(self) -> dict[str, Any]:
-        """The stored transitions (oldest first) and counters, for checkpoints."""
-        order = (self.cursor - self.size + np.arange(self.size)) % self.capacity
-        return {**{f: getattr(self, f)[order] for f in FIELDS}, "added": self.added}
+        """The stored rows as laid out in the ring (so sampled indices mean the same rows after a restore), the
+        write cursor and the counters, for checkpoints."""
+        return {**{f: getattr(self, f)[:self.size] for f in FIELDS}, "cursor": self.cursor, "added": self.added}
 
     def load_state(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state`; a field of the wrong width is a ValueError naming it."""
+        """Restore :meth:`state`; a field of the wrong width is a ValueError naming it. Into a buffer of another
+        capacity the rows are replayed oldest first (the newest ``capacity`` stay)."""
         for f in FIELDS:
             want = getattr(self, f).shape[1:]
             if tuple(np.shape(state[f])[1:]) != want:
                 raise ValueError(f"replay buffer field '{f}' has shape {np.shape(state[f])}, expected (N, *{want})")
-        self.size = self.cursor = self.added = 0
-        self.add(*(np.asarray(state[f]) for f in FIELDS))
+        n, cursor = len(state["rewards"]), int(state["cursor"])
+        same_layout = (n == self.capacity and 0 <= cursor < n) or (n < self.capacity and cursor == n)
+        if same_layout:
+            for f in FIELDS:
+                getattr(self, f)[:n] = state[f]
+            self.size, self.cursor = n, cursor % self.capacity
+        else:                   # a full ring of another capacity: oldest row first, from the cursor
+            order = (cursor + np.arange(n)) % max(n, 1)
+            self.size = self.cursor = 0
+            self.add(*(np.asarray(state[f])[order] for f in FIELDS))
         self.added = int(state["added"])

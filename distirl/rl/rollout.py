@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -99,6 +100,25 @@ class Sampler:
         a = self._rng.uniform(self._low, self._high, (m, len(self._low))).astype(np.float32)
         lp = np.full(m, -np.log(self._high - self._low).sum(), np.float32)
         return a, lp, np.zeros(m, np.float32)
+
+    def state(self) -> dict[str, Any]:
+        """The stream's state as plain data: every env copy (:mod:`distirl.envs.snapshot`; a SnapshotError for an
+        unsupported env), the current observations, the episode accumulators, ``seq``, ``steps`` and the numpy RNG.
+        Not torch's generator, which ``policy.act`` draws from: it is process-wide, so its owner saves it."""
+        return {"actor_id": self.actor_id, "envs": self.envs.state(), "obs": self.obs.copy(),
+                "ep_return": self._ep_return.copy(), "ep_length": self._ep_length.copy(), "seq": self.seq,
+                "steps": self.steps, "fail_at_step": self.fail_at_step, "rng": self._rng.bit_generator.state}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state` output of a sampler with the same config; a ValueError when it does not fit."""
+        if int(state["actor_id"]) != self.actor_id:
+            raise ValueError(f"sampler state of actor {state['actor_id']}, this is actor {self.actor_id}")
+        self.envs.load_state(state["envs"], state["obs"])
+        self.obs = np.array(state["obs"], np.float32)
+        self._ep_return = np.array(state["ep_return"], np.float64)
+        self._ep_length = np.array(state["ep_length"], np.int64)
+        self.seq, self.steps, self.fail_at_step = int(state["seq"]), int(state["steps"]), int(state["fail_at_step"])
+        self._rng.bit_generator.state = state["rng"]
 
     def close(self) -> None:
         """Close the environments."""
