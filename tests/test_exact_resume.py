@@ -25,6 +25,12 @@ RUNS = {
     # (config, overrides, env steps per update); 6 updates straight vs 3 + resume + 3
     "ppo": ("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "ppo.epochs=2"], 1024),
     "sac": ("configs/sac_pendulum.yaml", ["sac.learning_starts=700", "sac.batch_size=64"], 200),
+    "gail": ("configs/gail_invertedpendulum.yaml", ["learner.train_batch_size=1024", "ppo.epochs=2",
+                                                    "imitation.target_score=0"], 1024),
+    "vail": ("configs/vail_hopper.yaml", ["learner.train_batch_size=1024", "ppo.epochs=2", "env.num_envs=4",
+                                          "rollout.fragment_length=64"], 1024),
+    "dac": ("configs/dac_invertedpendulum.yaml", ["sac.learning_starts=300", "sac.batch_size=64",
+                                                  "imitation.target_score=0"], 250),
     # a replay buffer that has wrapped before the checkpoint
     "sac-full-buffer": ("configs/sac_pendulum.yaml", ["sac.learning_starts=300", "sac.batch_size=64",
                                                       "sac.buffer_size=450"], 200),

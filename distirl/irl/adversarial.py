@@ -183,11 +183,14 @@ class AdversarialRewardLearner(ABC):
         return r
 
     def state(self) -> dict[str, Any]:
-        """Checkpointable state: networks, reward scale, whether the stop rule has fired."""
-        return self.network_state() | {"reward_scale": vars(self.reward_scale).copy(), "active": self.active}
+        """Checkpointable state: networks, reward scale, whether the stop rule has fired, the minibatch RNG."""
+        return self.network_state() | {"reward_scale": vars(self.reward_scale).copy(), "active": self.active,
+                                       "rng": self.rng.bit_generator.state}
 
     def load_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state`."""
         self.load_network_state(state)
         vars(self.reward_scale).update(state["reward_scale"])
         self.active = bool(state.get("active", True))
+        if "rng" in state:                  # the minibatch order (older checkpoints lack it)
+            self.rng.bit_generator.state = state["rng"]
