@@ -162,7 +162,7 @@ def test_dac_replay_buffer_holds_augmented_rows_and_relabels_them(one_torch_thre
 @pytest.mark.slow
 def test_dac_imitates_inverted_pendulum_from_four_subsampled_trajectories(tmp_path):
     rc = main(["--config", "configs/dac_invertedpendulum.yaml", "--serial", "--no-progress", "--out", str(tmp_path),
-               "--set", "run.total_env_steps=14000"])
+               "--set", "run.total_env_steps=20000"])
     assert rc == 0
     s = json.loads((tmp_path / "dac-invertedpendulum" / "summary.json").read_text())
     assert s["demo_transitions"] == 4 * 1000 and 190 <= s["expert_transitions"] <= 210
