@@ -224,3 +224,29 @@ def test_open_loop_search_beats_doing_nothing_and_plays_its_plan():
         decision_rewards.append(r)
     assert -cost == pytest.approx(sum(decision_rewards), rel=1e-4)
     assert open_loop.play(env, plan, 3, 10) == pytest.approx(sum(all_rewards), rel=1e-9)
+
+
+def test_planner_pool_that_cannot_be_placed_says_so(ray_session):
+    import time
+
+    from distirl.actors.planner import PlannerPool
+    from distirl.config import ConfigError
+
+    @ray_session.remote(num_cpus=2)
+    class Holder:
+        def ping(self) -> int:
+            return 1
+
+    holder = Holder.remote()
+    ray_session.get(holder.ping.remote())                      # another job holds every CPU
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(ConfigError, match=r"could not place planner actor 0, planner actor 1 within 2 s.*"
+                                              r"2 planner actors x 1 CPU.*0 free"):
+            PlannerPool(num_planners=2, mode="shard", env="Pendulum-v1", env_kwargs={},
+                        model_config=DynamicsConfig(hidden=16), planner=PlannerConfig(optimizer="rs", horizon=4),
+                        lower=np.array([-2.0]), upper=np.array([2.0]), state_dim=3, action_dim=1, seed=0,
+                        place_timeout_s=2)
+        assert time.monotonic() - t0 < 20
+    finally:
+        ray_session.kill(holder)

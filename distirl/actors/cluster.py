@@ -164,3 +164,16 @@ def wait_placed(actors: list[Any], refs: list[Any], names: list[str], *, asked: 
                           f"has {total:g} CPUs, {free:g} free now (other jobs hold the rest). Free CPUs, lower "
                           "workers.worker_cpus, workers.learner_cpus or --workers, or leave out --address to start "
                           "a private instance")
+
+
+def place(actors: list[Any], kind: str, cpus: float, timeout_s: float = PLACE_TIMEOUT_S) -> None:
+    """Wait until every one of ``actors`` (``kind`` i, asking ``cpus`` CPUs each) answers ``ping``; one Ray cannot
+    place within ``timeout_s`` is a ConfigError saying what was asked and what is free, and every actor is killed."""
+    try:
+        wait_placed(actors, [a.ping.remote() for a in actors], [f"{kind} {i}" for i in range(len(actors))],
+                    asked=f"{len(actors)} {kind}s x {cpus:g} CPU ({len(actors) * cpus:g} CPUs in all)",
+                    timeout_s=timeout_s)
+    except BaseException:
+        for actor in actors:
+            ray.kill(actor)
+        raise

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import ray
 
+from distirl.actors.cluster import PLACE_TIMEOUT_S, ensure_ray, place
 from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
 from distirl.planning.loop import Episode, LocalCollector, Policy
 from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig
@@ -109,8 +110,7 @@ class RayCollector:
     def __init__(self, *, num_workers: int, env_id: str, env_kwargs: dict[str, Any], action_repeat: int,
                  model_config: DynamicsConfig, planner: PlannerConfig, lower: np.ndarray, upper: np.ndarray,
                  cpus: float = 1.0, address: str | None = None, transport: TransportConfig = TransportConfig(),
-                 timeout_s: float = 3600.0) -> None:
-        from distirl.actors.cluster import ensure_ray
+                 timeout_s: float = 3600.0, place_timeout_s: float = PLACE_TIMEOUT_S) -> None:
 
         if num_workers < 1:
             raise ValueError(f"actors.rollout_workers must be >= 1 for a Ray collector, got {num_workers}")
@@ -123,6 +123,11 @@ class RayCollector:
                 endpoint=self.receiver.endpoint_for(i), transport=transport)
             for i in range(num_workers)
         ]
+        try:
+            place(self.workers, "episode worker", cpus, place_timeout_s)
+        except BaseException:
+            self.receiver.close()
+            raise
         self.version, self.timeout_s = -1, timeout_s
         self.unexpected = 0
         """Valid episodes that were not asked for in the current round (duplicates, or left from a failed round)."""

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import ray
 
+from distirl.actors.cluster import PLACE_TIMEOUT_S, ensure_ray, place
 from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
 from distirl.planning.mpc import LocalPlanner, PlannerConfig, SequenceSpace, sequence_cost
 from distirl.planning.optimizers import OptResult, make_optimizer
@@ -79,8 +80,8 @@ class PlannerPool:
 
     def __init__(self, *, num_planners: int, mode: str, env: str, env_kwargs: dict[str, Any],
                  model_config: DynamicsConfig, planner: PlannerConfig, lower: np.ndarray, upper: np.ndarray,
-                 state_dim: int, action_dim: int, seed: int, cpus: float = 1.0, address: str | None = None) -> None:
-        from distirl.actors.cluster import ensure_ray
+                 state_dim: int, action_dim: int, seed: int, cpus: float = 1.0, address: str | None = None,
+                 place_timeout_s: float = PLACE_TIMEOUT_S) -> None:
 
         if num_planners < 1:
             raise ValueError(f"actors.num_planners must be >= 1 for a pool, got {num_planners}")
@@ -97,6 +98,7 @@ class PlannerPool:
                 upper=upper, state_dim=state_dim, action_dim=action_dim, seed=seed + i)
             for i in range(num_planners)
         ]
+        place(self.workers, "planner actor", cpus, place_timeout_s)
         self.space = SequenceSpace(planner, lower, upper)
         self.optimizer = make_optimizer(planner.optimizer_config())
         self.version = -1
