@@ -153,3 +153,24 @@ def test_env_snapshot_names_what_it_cannot_capture():
 def _reset(env: gym.Env) -> gym.Env:
     env.reset(seed=0)
     return env
+
+
+@pytest.mark.ray
+def test_ray_resume_continues_the_learning_curve(ray_session, tmp_path):
+    """With Ray the workers start fresh episodes, but the learner is restored: the first evaluations after a resume
+    stay near the last one before it (a run restarted from scratch would fall back to a random policy's ~9)."""
+    sets = ["learner.train_batch_size=1024", "eval.every_updates=4", "eval.episodes=5", "eval.target_return=1e9",
+            "run.checkpoint_every=4", "eval.asynchronous=false"]
+    ctx = JobContext(workers=2, progress=False)
+    folder = run_training("configs/cartpole_ppo.yaml", [*sets, "run.total_env_steps=16384", "run.name=ray-resume"],
+                          out=tmp_path, ctx=ctx)
+    before = [r["eval_return"] for r in RunFolder(folder, tensorboard=False).rows
+              if isinstance(r.get("eval_return"), float)]
+    n_before = len(RunFolder(folder, tensorboard=False).rows)
+    run_training(None, ["run.total_env_steps=20480"], ctx=JobContext(workers=2, progress=False, resume=folder))
+    rows = RunFolder(folder, tensorboard=False).rows
+    after = [r["eval_return"] for r in rows[n_before:] if isinstance(r.get("eval_return"), float)]
+    assert before and after
+    assert before[-1] > 40                                    # the first leg learned something to keep
+    assert after[0] >= 0.5 * before[-1], (before, after)
+    assert int(rows[n_before]["policy_version"]) > int(rows[n_before - 1]["policy_version"])  # versions go on
