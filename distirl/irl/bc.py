@@ -69,7 +69,7 @@ class BC:
                 self.optimizer.zero_grad()
                 loss.backward()
                 self.optimizer.step()
-                losses.append(float(loss))
+                losses.append(float(loss.detach()))
         with torch.no_grad():
             dist = pol.distribution(x)
             nll = float(-pol.log_prob(dist, acts).mean())
