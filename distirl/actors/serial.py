@@ -89,9 +89,7 @@ class SerialBackend:
 
     def state(self) -> bytes:
         """Checkpoint bytes: the learner's state and the ``"sampling"`` section (see the module doc)."""
-        ckpt = load_checkpoint(self.learner.state())
-        ckpt["sampling"] = self._sampling_state()
-        return checkpoint_bytes(ckpt)
+        return checkpoint_bytes(self.learner.state_tree() | {"sampling": self._sampling_state()})
 
     def _sampling_state(self) -> dict[str, Any]:
         """Everything besides the learner that the next updates depend on, or ``exact: False`` and the reason."""
@@ -113,8 +111,9 @@ class SerialBackend:
 
     def load_state(self, data: bytes) -> None:
         """Restore a checkpoint (the samplers too, where it holds their exact state) and rebroadcast."""
-        self.learner.load_state(data)
-        sampling = load_checkpoint(data).get("sampling")
+        ckpt = load_checkpoint(data)
+        self.learner.load_state_tree(ckpt)
+        sampling = ckpt.get("sampling")
         if sampling is None:
             reason = "the checkpoint holds no sampler state"
         elif not sampling["exact"]:

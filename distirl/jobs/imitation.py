@@ -70,6 +70,10 @@ class ImitationConfig:
                              "imitation.subsample >= 1")
 
 
+REWARD_SECTION = {"gail": "gail", "vail": "vail", "airl": "airl", "dac": "gail"}
+"""Each adversarial job's reward learner, by its config section (DAC trains GAIL's discriminator)."""
+
+
 @dataclass(frozen=True)
 class ImitationJobConfig(RLJobConfig):
     """An adversarial imitation job: the job name (gail, vail, airl) picks the reward learner; ``dac`` is GAIL's
@@ -97,9 +101,8 @@ class ImitationJobConfig(RLJobConfig):
 
     def unused_sections(self) -> dict[str, str]:
         """The policy optimiser ``learner.algorithm`` does not pick and the reward learners the job is not."""
-        used = "gail" if self.job == "dac" else self.job
         return super().unused_sections() | {name: f"job: {name}" for name in ("gail", "vail", "airl")
-                                            if name != used}
+                                            if name != REWARD_SECTION[self.job]}
 
 
 @dataclass(frozen=True)
@@ -153,7 +156,7 @@ def make_reward_learner(name: str, *, obs_dim: int, act_dim: int, discrete: bool
                         seed: int) -> AdversarialRewardLearner | AbsorbingRewardLearner:
     """The reward learner of job ``name`` (gail, vail, airl; dac's is GAIL's), trained on ``schedule``, on
     absorbing-state transitions when ``schedule.absorbing``."""
-    cls = {"gail": GAIL, "vail": VAIL, "airl": AIRL, "dac": GAIL}[name]
+    cls = {"gail": GAIL, "vail": VAIL, "airl": AIRL}[REWARD_SECTION[name]]
     make = functools.partial(cls, act_dim=act_dim, config=config, schedule=schedule, discrete=discrete, seed=seed)
     if schedule.absorbing:
         return AbsorbingRewardLearner(make, expert=expert, obs_dim=obs_dim, obs_clip=config.obs_clip)
@@ -202,7 +205,7 @@ def run_imitation_job(cfg: ImitationJobConfig, folder: Any, ctx: Any) -> dict[st
     expert = demos.transitions(cfg.imitation.subsample, cfg.run.seed)
     act_dim = int(act_space.n) if discrete else int(act_space.shape[0])
     factory = functools.partial(make_reward_learner, cfg.job, obs_dim=int(obs_space.shape[0]), act_dim=act_dim,
-                                discrete=discrete, config=getattr(cfg, "gail" if cfg.job == "dac" else cfg.job),
+                                discrete=discrete, config=getattr(cfg, REWARD_SECTION[cfg.job]),
                                 schedule=cfg.adversarial,
                                 expert=expert, seed=cfg.run.seed)
     policy_init = None

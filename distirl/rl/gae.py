@@ -3,6 +3,7 @@ using generalized advantage estimation")."""
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 
 def gae(
@@ -31,3 +32,8 @@ def gae(
         running = delta[t] + gamma * lam * not_done[t] * running
         adv[t] = running
     return adv.astype(np.float32)
+
+
+def standardize_advantages(adv: torch.Tensor) -> torch.Tensor:
+    """(A - mean A) / (std A + 1e-8); a single advantage is returned as it is."""
+    return (adv - adv.mean()) / (adv.std() + 1e-8) if len(adv) > 1 else adv

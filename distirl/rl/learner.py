@@ -276,8 +276,8 @@ class Learner:
         return evaluate_policy(self.policy, self.env_config, episodes=episodes or self.eval_config.episodes,
                                first_seed=self.seed + self.eval_config.seed_offset)
 
-    def state(self) -> bytes:
-        """Checkpoint bytes: weights, optimiser, counters and the update's minibatch RNG (PPO, TRPO)."""
+    def state_tree(self) -> dict[str, Any]:
+        """The checkpoint as plain data: weights, optimiser, counters and the update's minibatch RNG (PPO, TRPO)."""
         ckpt = {"weights": self.weights(), "optimizer": self.algorithm.optimizer.state_dict(),
                 "version": self.version, "env_steps": self.env_steps, "trained_steps": self.trained_steps,
                 "episodes": self.episodes, "dropped_stale": self.dropped_stale,
@@ -287,12 +287,19 @@ class Learner:
             ckpt["algorithm_rng"] = rng.bit_generator.state
         if self.reward_learner is not None:
             ckpt["reward_learner"] = self.reward_learner.state()
-        return checkpoint_bytes(ckpt)
+        return ckpt
+
+    def state(self) -> bytes:
+        """Checkpoint bytes of :meth:`state_tree`."""
+        return checkpoint_bytes(self.state_tree())
 
     def load_state(self, data: bytes, source: str = "checkpoint") -> None:
         """Restore :meth:`state` (no code runs while loading); a corrupt checkpoint or one of another architecture
         is a ValueError naming ``source`` or the parameter."""
-        ckpt: dict[str, Any] = load_checkpoint(data, source)
+        self.load_state_tree(load_checkpoint(data, source), source)
+
+    def load_state_tree(self, ckpt: dict[str, Any], source: str = "checkpoint") -> None:
+        """Restore a checkpoint tree that :func:`~distirl.nets.checkpoint.load_checkpoint` read."""
         self.policy.set_weights(ckpt["weights"])
         self.algorithm.optimizer.load_state_dict(ckpt["optimizer"])
         for key in ("version", "env_steps", "trained_steps", "episodes", "dropped_stale"):

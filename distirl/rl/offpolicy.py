@@ -136,8 +136,8 @@ class OffPolicyLearner:
         return evaluate_policy(self.policy, self.env_config, episodes=episodes or self.eval_config.episodes,
                                first_seed=self.seed + self.eval_config.seed_offset)
 
-    def state(self) -> bytes:
-        """Checkpoint bytes: actor, critics, temperature, optimisers, counters, sampling RNG and (with
+    def state_tree(self) -> dict[str, Any]:
+        """The checkpoint as plain data: actor, critics, temperature, optimisers, counters, sampling RNG and (with
         ``sac.checkpoint_buffer``) the replay buffer."""
         ckpt: dict[str, Any] = {
             "weights": self.weights(), "sac": self.algorithm.state(), "version": self.version,
@@ -149,12 +149,19 @@ class OffPolicyLearner:
             ckpt["replay"] = self.buffer.state()
         if self.reward_learner is not None:
             ckpt["reward_learner"] = self.reward_learner.state()
-        return checkpoint_bytes(ckpt)
+        return ckpt
+
+    def state(self) -> bytes:
+        """Checkpoint bytes of :meth:`state_tree`."""
+        return checkpoint_bytes(self.state_tree())
 
     def load_state(self, data: bytes, source: str = "checkpoint") -> None:
         """Restore :meth:`state` (no code runs while loading); a corrupt checkpoint or one of another
         architecture is a ValueError naming ``source`` or the parameter."""
-        ckpt: dict[str, Any] = load_checkpoint(data, source)
+        self.load_state_tree(load_checkpoint(data, source), source)
+
+    def load_state_tree(self, ckpt: dict[str, Any], source: str = "checkpoint") -> None:
+        """Restore a checkpoint tree that :func:`~distirl.nets.checkpoint.load_checkpoint` read."""
         if "sac" not in ckpt:
             raise ValueError(f"{source}: not a checkpoint of an off-policy (sac) learner")
         self.policy.set_weights(ckpt["weights"])

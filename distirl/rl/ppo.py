@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from distirl.nets.policy import ActorCritic
+from distirl.rl.gae import standardize_advantages
 from distirl.types import Batch
 
 
@@ -100,8 +101,8 @@ class PPO:
                 dist = pol.distribution(x[idx])
                 lp = pol.log_prob(dist, acts[idx])
                 adv = adv_all[idx]
-                if cfg.normalize_advantages and len(idx) > 1:
-                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                if cfg.normalize_advantages:
+                    adv = standardize_advantages(adv)
                 pl = clipped_surrogate_loss(lp, old_lp[idx], adv, cfg.clip)
                 vl = clipped_value_loss(pol.value(x[idx]), old_v[idx], ret[idx], cfg.vf_clip)
                 ent = pol.entropy(dist).mean()

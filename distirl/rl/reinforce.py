@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from distirl.nets.policy import ActorCritic
+from distirl.rl.gae import standardize_advantages
 from distirl.types import Batch
 
 
@@ -138,8 +139,8 @@ class REINFORCE:
         x = pol.normalize(batch.obs)
         acts = torch.as_tensor(batch.actions)
         adv = torch.as_tensor(batch.advantages)
-        if cfg.normalize_advantages and len(adv) > 1:
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        if cfg.normalize_advantages:
+            adv = standardize_advantages(adv)
         pl, ent, _ = self.policy_loss(x, acts, adv)
         self.optimizer.zero_grad(set_to_none=True)
         (pl - cfg.ent_coef * ent).backward()

@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from distirl.nets.policy import ActorCritic
+from distirl.rl.gae import standardize_advantages
 from distirl.types import Batch
 
 
@@ -214,8 +215,8 @@ class TRPO:
         x = pol.normalize(batch.obs)
         acts = torch.as_tensor(batch.actions)
         adv = torch.as_tensor(batch.advantages)
-        if cfg.normalize_advantages and len(adv) > 1:
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        if cfg.normalize_advantages:
+            adv = standardize_advantages(adv)
         with torch.no_grad():
             old_dist = pol.distribution(x)
             old_lp = pol.log_prob(old_dist, acts)
