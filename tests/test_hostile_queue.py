@@ -8,10 +8,11 @@ import time
 
 import numpy as np
 import pytest
+import zmq
 
 from distirl.actors.runner import make_backend
 from distirl.jobs.training import resolve_config
-from distirl.transport.channel import TrajectorySender, fragment_message
+from distirl.transport.channel import TrajectorySender, TransportConfig, fragment_message
 from distirl.transport.wire import encode
 
 BASE = ["learner.train_batch_size=1024", "workers.step_timeout_s=2"]
@@ -45,13 +46,17 @@ def test_poison_and_strangers_are_kept_out_while_training_goes_on(ray_session):
     template = sampler.sample()
     sampler.close()
     insider = TrajectorySender(backend.endpoint)             # holds the keys: its fragments reach admission
-    stranger = TrajectorySender(backend.endpoint.address)     # no keys: refused at the handshake
+    stranger = TrajectorySender(backend.endpoint.address,     # no keys: refused at the handshake
+                                TransportConfig(send_timeout_ms=500))
     try:
         for _ in range(2):
             backend.train_step()
             backend.broadcast()
-        for _ in range(3):            # fewer than its high-water mark: queued on its side, never delivered
-            stranger.send_frames(encode(fragment_message(template)))
+        for _ in range(3):   # queued on its side, never delivered; between refused handshakes it has no pipe
+            try:
+                stranger.send_frames(encode(fragment_message(template)))
+            except zmq.Again:
+                pass
         sent = 200
         pusher = threading.Thread(target=lambda: [insider.send(poisoned(template, i)) for i in range(sent)])
         pusher.start()
