@@ -188,7 +188,7 @@ class FakeDiscriminator(AdversarialRewardLearner):
                          seed=0)
         self.acc, self.steps, self.sizes, self.seen_actions = acc, 0, [], []
 
-    def train_step(self, policy, expert):
+    def train_step(self, policy, expert, weight=1.0):
         self.steps += 1
         self.sizes.append((len(policy), len(expert)))
         self.seen_actions.append(policy.actions)

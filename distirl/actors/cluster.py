@@ -91,18 +91,18 @@ def ensure_ray(address: str | None) -> bool:
     return True
 
 
-def trial_bundle_cpus(num_workers: int) -> list[float] | None:
-    """CPUs of the current placement group's bundles when it is laid out as a sweep trial's (driver, learner,
-    one per rollout worker); None outside one or for another layout."""
+def trial_bundle_cpus(num_workers: int, num_learners: int = 1) -> list[float] | None:
+    """CPUs of the current placement group's bundles when it is laid out as a sweep trial's (driver, one per
+    learner, one per rollout worker); None outside one or for another layout."""
     from ray.util import get_current_placement_group
 
     pg = get_current_placement_group()
     if pg is None:
         return None
     specs = pg.bundle_specs
-    if len(specs) != num_workers + 2:
-        log.warning("placement group of %d bundles, not driver + learner + %d workers: actors float in it",
-                    len(specs), num_workers)
+    if len(specs) != num_workers + num_learners + 1:
+        log.warning("placement group of %d bundles, not driver + %d learners + %d workers: actors float in it",
+                    len(specs), num_learners, num_workers)
         return None
     return [float(b.get("CPU", 0.0)) for b in specs]
 

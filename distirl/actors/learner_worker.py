@@ -1,16 +1,27 @@
-"""Ray actor around :class:`~distirl.rl.learner.Learner`: PULLs fragments, updates, serves weights."""
+"""Ray actor around :class:`~distirl.rl.learner.Learner`: PULLs fragments, updates, serves weights; one member
+of a learner group (:mod:`distirl.actors.learner_group`)."""
 from __future__ import annotations
 
+import os
+import socket
 import time
 from typing import Any
 
 import numpy as np
 import ray
 
+from distirl.nets.collective import GlooGroup, Solo
 from distirl.rl.admission import AdmissionGate, FragmentSpec, rejection_counters
 from distirl.rl.offpolicy import make_learner
 from distirl.transport.auth import Endpoint
-from distirl.transport.channel import TrajectoryReceiver, TransportConfig, message_limit
+from distirl.transport.channel import (
+    TrajectoryReceiver,
+    TransportConfig,
+    message_limit,
+    pack_fragments,
+    unpack_fragments,
+)
+from distirl.types import Fragment
 
 
 def bind_host(multi_node: bool) -> str:
@@ -21,54 +32,112 @@ def bind_host(multi_node: bool) -> str:
     return next(n["NodeManagerAddress"] for n in ray.nodes() if n["NodeID"] == node_id)
 
 
+def free_port(host: str) -> int:
+    """A TCP port free on ``host`` right now."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
 @ray.remote
 class LearnerWorker:
-    """The central learner: one PULL socket (Curve, a message limit derived from the fragment), the admission
-    gate, the algorithm, the policy versions."""
+    """One learner: a PULL socket (Curve, a message limit derived from the fragment), the admission gate, the
+    algorithm, the policy versions. Admitted fragments wait in an inbox; :meth:`step` hands every member's inbox
+    (all-gathered, in rank order) to the algorithm, so all members of a group update on the same global batch."""
 
     def __init__(self, *, learner_kwargs: dict[str, Any], transport: TransportConfig, multi_node: bool,
-                 spec: FragmentSpec) -> None:
+                 spec: FragmentSpec, rank: int = 0) -> None:
         self.learner = make_learner(**learner_kwargs)
-        self.receiver = TrajectoryReceiver(bind_host(multi_node), transport,
-                                           max_bytes=message_limit(transport, spec.expected_bytes()),
+        self.multi_node, self.rank = multi_node, rank
+        self.max_bytes = message_limit(transport, spec.expected_bytes())
+        self.receiver = TrajectoryReceiver(bind_host(multi_node), transport, max_bytes=self.max_bytes,
                                            senders=spec.num_actors)
         self.gate = AdmissionGate(spec)
+        self.group: GlooGroup | Solo = Solo()
+        self.inbox: list[Fragment] = []
+        self.inbox_steps = 0
         self.wait_s = 0.0
         self.update_s = 0.0
+
+    def ping(self) -> int:
+        """This incarnation's process id."""
+        return os.getpid()
 
     def endpoint(self, actor_id: int = 0) -> Endpoint:
         """Address and the keys rollout worker ``actor_id`` connects with."""
         return self.receiver.endpoint_for(actor_id)
 
+    def rendezvous(self) -> str:
+        """An address for the group's rendezvous on this member's host (member 0 serves it)."""
+        host = bind_host(self.multi_node)
+        return f"tcp://{host}:{free_port(host)}"
+
+    def join_group(self, address: str, world_size: int, timeout_s: float) -> int:
+        """Form the gloo group with the other members (blocks until all join); returns this process id."""
+        self.leave_group()
+        self.group = GlooGroup(address, self.rank, world_size, timeout_s)
+        self.learner.join(self.group)
+        return os.getpid()
+
+    def leave_group(self) -> None:
+        """Leave the group (its collectives fail once a member is lost)."""
+        if isinstance(self.group, GlooGroup):
+            self.group.close()
+            self.group = Solo()
+            self.learner.join(self.group)
+
     def _take(self, timeout_ms: int) -> bool:
-        """Receive one message and admit it if it passes both gates; False when nothing arrived."""
+        """Receive one message and keep it in the inbox if it passes both gates; False when nothing arrived."""
         fragment = self.receiver.recv(timeout_ms)
         if fragment is None:
             return False
         if self.gate.admit(fragment, self.learner.version, self.receiver.last_sender):
-            self.learner.add(fragment)
+            self.inbox.append(fragment)
+            self.inbox_steps += fragment.num_steps
         return True
 
-    def train_step(self, timeout_s: float = 30.0) -> dict[str, Any] | None:
-        """Pull until a batch is ready, then update; None when ``timeout_s`` passed without one."""
+    def collect(self, timeout_s: float, want_steps: int) -> tuple[int, int]:
+        """Pull until the inbox holds ``want_steps`` env steps or ``timeout_s`` passed; returns (inbox steps, the
+        algorithm's pending steps)."""
         t0 = time.perf_counter()
         deadline = t0 + timeout_s
-        while not self.learner.ready():
+        while self.inbox_steps < want_steps:
             left_ms = int(max(0.0, deadline - time.perf_counter()) * 1000)
             if left_ms == 0:
-                self.wait_s += time.perf_counter() - t0
-                return None
+                break
             self._take(min(left_ms, 200))
-        t1 = time.perf_counter()
-        metrics = self.learner.update()
-        t2 = time.perf_counter()
-        self.wait_s += t1 - t0
-        self.update_s += t2 - t1
-        metrics.update(self.counters(), update_s=t2 - t1, wait_s=t1 - t0)
+        self.wait_s += time.perf_counter() - t0
+        return self.inbox_steps, self.learner.pending_steps
+
+    def step(self) -> dict[str, Any] | None:
+        """Gather every member's inbox, admit it under the staleness rule and update when a batch is ready (the
+        same decision on every member); None when it is not. A collective that fails (a member lost) restores the
+        state from before the step and raises."""
+        t0 = time.perf_counter()
+        mine, self.inbox, self.inbox_steps = self.inbox, [], 0
+        before = self.learner.state() if self.group.world_size > 1 else None
+        try:
+            if self.group.world_size > 1:
+                parts = self.group.all_gather_bytes(pack_fragments(mine))
+                fragments = [f for part in parts for f in unpack_fragments(part, self.max_bytes)]
+            else:
+                fragments = mine
+            for fragment in fragments:
+                self.learner.add(fragment)
+            if not self.learner.ready():
+                return None
+            metrics = self.learner.update()
+        except RuntimeError:
+            if before is not None:
+                self.learner.load_state(before)
+                self.learner.pending, self.learner.pending_steps = [], 0
+            raise
+        self.update_s += time.perf_counter() - t0
+        metrics.update(self.counters(), update_s=time.perf_counter() - t0)
         return metrics
 
     def drain(self, timeout_ms: int = 100) -> int:
-        """Receive and admit whatever is queued (no update); returns fragments taken."""
+        """Receive and admit whatever is queued into the inbox (no update); returns fragments taken."""
         n = 0
         while self._take(timeout_ms):
             n += 1

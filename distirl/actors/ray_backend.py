@@ -1,5 +1,5 @@
-"""Ray backend: N restartable RolloutWorkers PUSH to one LearnerWorker over ZeroMQ (placed by
-:mod:`distirl.actors.cluster`)."""
+"""Ray backend: N restartable RolloutWorkers PUSH over ZeroMQ to a learner group of one or more LearnerWorkers
+(:mod:`distirl.actors.learner_group`; placed by :mod:`distirl.actors.cluster`)."""
 from __future__ import annotations
 
 import logging
@@ -12,7 +12,7 @@ from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError
 
 from distirl.actors.cluster import describe_request, ensure_ray, fit_bundle, pinned, trial_bundle_cpus, wait_placed
 from distirl.actors.evaluation_worker import EvaluationWorker
-from distirl.actors.learner_worker import LearnerWorker
+from distirl.actors.learner_group import LearnerGroup
 from distirl.actors.rollout_worker import RolloutWorker
 from distirl.config import ConfigError
 from distirl.rl.admission import SEQ_STRIDE, FragmentSpec
@@ -28,42 +28,45 @@ class RayBackend:
                  transport: TransportConfig, spec: FragmentSpec, max_restarts: int, worker_cpus: float,
                  learner_cpus: float, step_timeout_s: float, stall_timeout_s: float = 300.0,
                  address: str | None = None, fragments_per_version: int = 0, lookahead: int = 1,
-                 learner_max_restarts: int = 3) -> None:
+                 learner_max_restarts: int = 3, collective_timeout_s: float = 60.0) -> None:
         ensure_ray(address)
         self.multi_node = len([n for n in ray.nodes() if n.get("Alive")]) > 1
         n = len(sampler_kwargs)
-        bundles = trial_bundle_cpus(n)
+        size = int(learner_kwargs["learner"].num_learners)
+        bundles = trial_bundle_cpus(n, size)
         if bundles is None:  # a plain run: ask what the config says (workers default to a share of the cluster)
             total = ray.cluster_resources().get("CPU", 1.0)
             if worker_cpus <= 0:
                 worker_cpus = min(1.0, total / max(1, n))
-            cpus = [learner_cpus] + [worker_cpus] * n
+            cpus = [learner_cpus] * size + [worker_cpus] * n
             if sum(cpus) > total + 1e-9:
                 raise ConfigError(f"this run asks for {describe_request(cpus)}, but the Ray cluster has {total:g} "
                                   "CPUs in all: lower workers.worker_cpus, workers.learner_cpus or --workers")
             where: list[dict[str, Any]] = [{} for _ in cpus]
         else:  # a sweep trial: each actor in its own bundle of the trial's placement group, asking no more than it
-            cpus = [fit_bundle(learner_cpus, bundles[1])] + [fit_bundle(worker_cpus, b) for b in bundles[2:]]
-            where = [{"scheduling_strategy": pinned(i + 1)} for i in range(n + 1)]
-        names = ["the learner"] + [f"rollout worker {i}" for i in range(n)]
+            cpus = [fit_bundle(learner_cpus if i < size else worker_cpus, b) for i, b in enumerate(bundles[1:])]
+            where = [{"scheduling_strategy": pinned(i + 1)} for i in range(size + n)]
         asked = describe_request(cpus)
-        self.learner = LearnerWorker.options(num_cpus=cpus[0], max_restarts=learner_max_restarts, max_task_retries=0,
-                                             **where[0]).remote(
-            learner_kwargs=learner_kwargs, transport=transport, multi_node=self.multi_node, spec=spec)
+        self.learners = LearnerGroup(
+            size=size, learner_kwargs=learner_kwargs, transport=transport, multi_node=self.multi_node, spec=spec,
+            options=[dict(num_cpus=cpus[r], **where[r]) for r in range(size)], asked=asked,
+            max_restarts=learner_max_restarts, collective_timeout_s=collective_timeout_s)
         self.workers: list[Any] = []
         try:
-            self.endpoint = wait_placed([self.learner], [self.learner.endpoint.remote()], names[:1], asked=asked)[0]
-            self.endpoints = ray.get([self.learner.endpoint.remote(i) for i in range(n)])   # each worker's keys
+            self.endpoints = self.learners.endpoints(n)     # each worker's member and keys
+            self.endpoint = self.endpoints[0]
             self.workers = [
-                RolloutWorker.options(num_cpus=cpus[i + 1], max_restarts=max_restarts, max_task_retries=0,
-                                      **where[i + 1]).remote(
+                RolloutWorker.options(num_cpus=cpus[size + i], max_restarts=max_restarts, max_task_retries=0,
+                                      **where[size + i]).remote(
                     transport=transport, endpoint=self.endpoints[i], fragments_per_version=fragments_per_version,
                     lookahead=lookahead, **kw)
                 for i, kw in enumerate(sampler_kwargs)
             ]
-            wait_placed(self.workers, [w.ping.remote() for w in self.workers], names[1:], asked=asked)
+            wait_placed(self.workers, [w.ping.remote() for w in self.workers],
+                        [f"rollout worker {i}" for i in range(n)], asked=asked)
         except BaseException:
-            for actor in [self.learner, *self.workers]:
+            self.learners.kill()
+            for actor in self.workers:
                 ray.kill(actor)
             raise
         self.fragments_per_version = fragments_per_version
@@ -74,10 +77,7 @@ class RayBackend:
         self.step_timeout_s = step_timeout_s
         self.stall_timeout_s = stall_timeout_s
         self.credit_grants = 0
-        self.learner_max_restarts = learner_max_restarts
-        self.learner_restarts = 0
-        self.recovery_s: list[float] = []
-        self._state_ref: Any = None     # the latest checkpoint, in the object store
+        self._recoveries = 0            # learner-group recoveries the workers have been pointed through
         self._admitted = 0
         self._weights = None
         evaluation = learner_kwargs.get("evaluation")
@@ -87,6 +87,21 @@ class RayBackend:
         ) if evaluation is not None and evaluation.asynchronous else None
         self.broadcast()
         self.runs = {i: w.run.remote() for i, w in enumerate(self.workers)}
+
+    @property
+    def learner(self) -> Any:
+        """The learner actor (member 0 of the group)."""
+        return self.learners.lead
+
+    @property
+    def learner_restarts(self) -> int:
+        """Times the learner group lost a member and recovered."""
+        return self.learners.restarts
+
+    @property
+    def recovery_s(self) -> list[float]:
+        """Seconds each learner recovery took."""
+        return self.learners.recovery_s
 
     def broadcast(self) -> None:
         """Publish the learner's weights once in the object store; every worker fetches that object."""
@@ -179,18 +194,20 @@ class RayBackend:
         started = time.monotonic()
         while True:
             self.check_workers()
-            metrics = self._call("train_step", self.step_timeout_s)
+            metrics = self.learners.train_step(self.step_timeout_s)
+            self._reconnect()
             if metrics is not None:
                 self._admitted = int(metrics["admitted_fragments"])
                 metrics.update(restarts=self.restarts, credit_grants=self.credit_grants,
                                learner_restarts=self.learner_restarts)
                 return metrics
-            counters = self._call("counters")
+            counters = self.learners.counters()
+            self._reconnect()
             if int(counters["admitted_fragments"]) == self._admitted:
                 self.grant_credit()
             self._admitted = int(counters["admitted_fragments"])
             if time.monotonic() - started > self.stall_timeout_s:
-                silent = ray.get(self.learner.silent_actors.remote(self.stall_timeout_s))
+                silent = self.learners.silent_actors(self.stall_timeout_s)
                 rejected = {k: v for k, v in counters.items() if k.startswith(("rejected_", "refused_")) and v}
                 raise RuntimeError(f"no learner update for {self.stall_timeout_s:.0f} s (workers.stall_timeout_s): "
                                    f"workers {silent} sent nothing admissible in that time; dead workers "
@@ -206,46 +223,26 @@ class RayBackend:
             if i not in self.dead:
                 w.grant.remote()
 
-    def _call(self, method: str, *args: Any) -> Any:
-        """``learner.method(*args)``; when the learner died, it is restarted (:meth:`recover_learner`) and the
-        call made once more."""
-        try:
-            return ray.get(getattr(self.learner, method).remote(*args))
-        except RayActorError as exc:
-            log.warning("the learner died (%s); restarting it from the latest checkpoint", type(exc).__name__)
-            self.recover_learner()
-            return ray.get(getattr(self.learner, method).remote(*args))
-
-    def recover_learner(self, timeout_s: float = 120.0) -> None:
-        """Wait for Ray's new learner incarnation, restore the latest checkpoint (from the object store) into it,
-        point every worker at its new endpoint and resume; counts ``learner_restarts``."""
-        t0 = time.monotonic()
-        self.learner_restarts += 1
-        if self.learner_restarts > self.learner_max_restarts:
-            raise RuntimeError(f"the learner died {self.learner_restarts} times (workers.learner_max_restarts = "
-                               f"{self.learner_max_restarts})")
-        deadline = t0 + timeout_s
-        while True:
-            try:
-                self.endpoint = ray.get(self.learner.endpoint.remote(), timeout=max(1.0, deadline - time.monotonic()))
-                break
-            except (ActorUnavailableError, GetTimeoutError, RayActorError):
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"the learner did not come back within {timeout_s:.0f} s") from None
-                time.sleep(0.5)
-        version = ray.get(self.learner.load_state.remote(self._state_ref)) if self._state_ref is not None else 0
-        self.endpoints = ray.get([self.learner.endpoint.remote(i) for i in range(len(self.workers))])
+    def _reconnect(self) -> None:
+        """After the learner group recovered: point every worker at its member's new endpoint and rebroadcast."""
+        if self._recoveries == self.learners.restarts:
+            return
+        self._recoveries = self.learners.restarts
+        version = int(ray.get(self.learner.get_weights.remote())[0])
+        self.endpoints = self.learners.endpoints(len(self.workers))
+        self.endpoint = self.endpoints[0]
         for i, w in enumerate(self.workers):
             if i not in self.dead:
                 w.connect.remote(self.endpoints[i], version)
         self._admitted = 0
         self.broadcast()
-        self.recovery_s.append(time.monotonic() - t0)
         log.warning("the learner is back at policy version %d after %.1f s", version, self.recovery_s[-1])
 
     def evaluate(self, episodes: int | None = None) -> float:
         """Evaluation return of the current policy (on the learner)."""
-        return self._call("evaluate", episodes)
+        value = self.learners.call_lead("evaluate", episodes)
+        self._reconnect()
+        return value
 
     def evaluate_async(self, episodes: int | None = None) -> Any | None:
         """Start evaluating the last broadcast weights on the evaluation actor; a handle for
@@ -261,14 +258,13 @@ class RayBackend:
 
     def state(self) -> bytes:
         """Checkpoint bytes from the learner (also kept in the object store for a learner restart)."""
-        data = self._call("state")
-        self._state_ref = ray.put(data)
+        data = self.learners.state()
+        self._reconnect()
         return data
 
     def load_state(self, data: bytes) -> None:
         """Restore a checkpoint on the learner and rebroadcast."""
-        self._state_ref = ray.put(data)
-        self._call("load_state", self._state_ref)
+        self.learners.load_state(data)
         self.broadcast()
 
     def worker_stats(self) -> list[dict[str, Any]]:
@@ -287,13 +283,10 @@ class RayBackend:
         """Stop the loops, let the learner drain what they were sending, and kill the actors."""
         for w in self.workers:
             w.stop.remote()
-        try:
-            ray.get(self.learner.drain.remote(200))
-        except RayActorError:
-            log.warning("the learner was gone at close")
+        self.learners.drain(200)
         ray.wait(list(self.runs.values()), num_returns=len(self.runs), timeout=5)
         for w in self.workers:
             ray.kill(w)
         if self.evaluator is not None:
             ray.kill(self.evaluator)
-        ray.kill(self.learner)
+        self.learners.kill()

@@ -150,14 +150,19 @@ def make_backend(cfg: RLJobConfig, *, num_workers: int, serial: bool, address: s
     if serial:
         from distirl.actors.serial import SerialBackend
 
+        if cfg.learner.num_learners > 1:
+            raise ConfigError(f"learner.num_learners: {cfg.learner.num_learners} needs Ray; a serial run has one "
+                              "learner (drop --serial or set learner.num_learners: 1)")
+
         return SerialBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs, spec=spec,
                              transport=cfg.transport, stall_timeout_s=w.stall_timeout_s)
     from distirl.actors.ray_backend import RayBackend
 
-    return RayBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs, transport=cfg.transport,
-                      spec=spec, max_restarts=w.max_restarts, worker_cpus=w.worker_cpus, learner_cpus=w.learner_cpus,
+    return RayBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs, transport=cfg.transport, spec=spec,
+                      max_restarts=w.max_restarts, worker_cpus=w.worker_cpus, learner_cpus=w.learner_cpus,
                       step_timeout_s=w.step_timeout_s, stall_timeout_s=w.stall_timeout_s, address=address,
                       learner_max_restarts=w.learner_max_restarts,
+                      collective_timeout_s=cfg.learner.collective_timeout_s,
                       fragments_per_version=fragments_per_version(cfg, num_workers),
                       lookahead=cfg.learner.max_policy_lag)
 

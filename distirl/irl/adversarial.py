@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from distirl.data.demos import Transitions
+from distirl.nets.collective import Collective, Solo, my_rows, reduce_gradients
 
 LogProbFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``log_prob(obs, actions) -> (B,)`` float32: log pi(a|s) under the current policy."""
@@ -103,6 +104,9 @@ class AdversarialRewardLearner(ABC):
 
     needs_log_probs: bool = False
     """True: :meth:`update` needs ``batch.log_probs`` and a ``log_prob`` function for the expert data."""
+    collective: Collective = Solo()
+    """The learner group this discriminator trains in (:meth:`join`); each member takes a share of every
+    minibatch and the gradients are summed."""
 
     def __init__(self, *, expert: Transitions, schedule: AdversarialConfig, minibatch_size: int,
                  normalize_reward: bool, seed: int) -> None:
@@ -115,8 +119,9 @@ class AdversarialRewardLearner(ABC):
         self.active = True          # False once the permanent stop rule has fired
 
     @abstractmethod
-    def train_step(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
-        """One gradient step on a policy and an expert minibatch; per-step metrics (``disc_loss`` first)."""
+    def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
+        """One gradient step on a policy and an expert minibatch, of which this member holds the share ``weight``
+        (:meth:`descend`); per-step metrics of the whole minibatch (``disc_loss`` first)."""
 
     @abstractmethod
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
@@ -134,14 +139,35 @@ class AdversarialRewardLearner(ABC):
     def load_network_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`network_state`."""
 
+    def join(self, collective: Collective) -> None:
+        """Train data-parallel in ``collective`` from now on (every member must hold the same state)."""
+        self.collective = collective
+
+    def descend(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer, weight: float,
+                **extras: torch.Tensor | float) -> dict[str, float]:
+        """Step ``optimizer`` on ``loss``, the mean over this member's share ``weight`` of a minibatch: the
+        gradients of ``weight * loss`` and the weighted metrics are summed over the group first, so every member
+        takes the step of the whole minibatch. Returns ``disc_loss`` and ``extras`` of the whole minibatch."""
+        optimizer.zero_grad()
+        (loss * weight).backward()
+        params = [p for group in optimizer.param_groups for p in group["params"]]
+        values = [weight * float(v) for v in (loss, *extras.values())]
+        summed = reduce_gradients(params, self.collective, values)
+        optimizer.step()
+        return dict(zip(["disc_loss", *extras], summed))
+
     def pass_metrics(self, train: dict[str, float], evaluation: dict[str, float]) -> dict[str, float]:
         """Metrics of one pass from its mean step metrics and the evaluation after it."""
         return train | evaluation
 
     def train_pass(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
-        """One pass of minibatch steps over the policy batch, expert minibatches of equal size."""
-        steps = [self.train_step(policy.take(pi), expert.take(ei))
-                 for pi, ei in minibatches(len(policy), len(expert), self.minibatch_size, self.rng)]
+        """One pass of minibatch steps over the policy batch, expert minibatches of equal size (in a group, each
+        member's share of both)."""
+        steps = []
+        for pi, ei in minibatches(len(policy), len(expert), self.minibatch_size, self.rng):
+            share = my_rows(len(pi), self.collective)
+            steps.append(self.train_step(policy.take(pi[share]), expert.take(ei[share]),
+                                         (share.stop - share.start) / len(pi)))
         return self.pass_metrics(mean_metrics(steps), self.evaluate(policy, expert))
 
     def expert_batch(self, log_prob: LogProbFn | None) -> Transitions:

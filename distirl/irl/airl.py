@@ -114,13 +114,10 @@ class AIRL(AdversarialRewardLearner):
             raise ValueError("AIRL needs the policy's log-probabilities of both batches (field 'log_probs')")
         return airl_logits(self.f(t.obs, t.next_obs, t.done), torch.as_tensor(t.log_probs, dtype=torch.float32))
 
-    def train_step(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+    def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
         """One BCE step, expert label 1 and policy label 0."""
-        loss = airl_loss(self.logits(expert), self.logits(policy))
-        self.optimizer.zero_grad()
-        loss.backward()
-        self.optimizer.step()
-        return {"disc_loss": float(loss.detach())}
+        out = self.descend(airl_loss(self.logits(expert), self.logits(policy)), self.optimizer, weight)
+        return out
 
     @torch.no_grad()
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:

@@ -152,21 +152,19 @@ class GAIL(AdversarialRewardLearner):
         """Imitation reward of each transition (larger = more expert-like), shape (B,)."""
         return gail_reward(self.logits(obs, act), self.config.reward_form).numpy().astype(np.float32)
 
-    def train_step(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+    def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
         """One BCE gradient step (plus the gradient penalty on the expert inputs when enabled)."""
         lp = self.logits(policy.obs, policy.actions)
         xe = self.inputs(expert.obs, expert.actions)
         le = self.net(xe).squeeze(-1)
         loss = discriminator_loss(lp, le)
-        out: dict[str, float] = {}
+        extras: dict[str, torch.Tensor] = {}
         if self.config.grad_penalty > 0:
             gp = gradient_penalty(lambda x: self.net(x).squeeze(-1), xe)
             loss = loss + self.config.grad_penalty * gp
-            out["grad_penalty"] = float(gp.detach())
-        self.optimizer.zero_grad()
-        loss.backward()
-        self.optimizer.step()
-        return {"disc_loss": float(loss.detach())} | out
+            extras["grad_penalty"] = gp.detach()
+        out = self.descend(loss, self.optimizer, weight, **extras)
+        return out
 
     @torch.no_grad()
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:

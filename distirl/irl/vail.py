@@ -129,19 +129,17 @@ class VAIL(AdversarialRewardLearner):
         logits, _, _ = self.net(self.inputs(obs, act), sample=False)
         return gail_reward(logits, self.config.reward_form).numpy().astype(np.float32)
 
-    def train_step(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
-        """One Lagrangian step, then the dual step on beta."""
+    def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
+        """One Lagrangian step, then the dual step on beta (from the whole minibatch's KL: the same beta on every
+        member of a learner group)."""
         cfg = self.config
         lp, mu_p, lv_p = self.net(self.inputs(policy.obs, policy.actions))
         le, mu_e, lv_e = self.net(self.inputs(expert.obs, expert.actions))
         loss, kl = bottleneck_loss(lp, le, gaussian_kl_standard(mu_p, lv_p), gaussian_kl_standard(mu_e, lv_e),
                                    self.beta, cfg.i_c)
-        self.optimizer.zero_grad()
-        loss.backward()
-        self.optimizer.step()
-        kl = float(kl.detach())
-        self.beta = beta_dual_update(self.beta, kl, cfg.i_c, cfg.alpha_beta)
-        return {"disc_loss": float(loss.detach()), "kl": kl}
+        out = self.descend(loss, self.optimizer, weight, kl=kl.detach())
+        self.beta = beta_dual_update(self.beta, out["kl"], cfg.i_c, cfg.alpha_beta)
+        return out
 
     def pass_metrics(self, train: dict[str, float], evaluation: dict[str, float]) -> dict[str, float]:
         """The evaluation's accuracies, the pass's mean loss and training KL, and beta after it."""

@@ -118,7 +118,8 @@ def trial_bundles(config: str | Path, overrides: Sequence[str] = ()) -> list[tup
     """The actors one run of ``config`` with ``overrides`` starts, as (name, CPUs) bundles after the driver's: the
     learner then each rollout worker (``workers.*``), the mpc job's episode workers or planner actors
     (``actors.*``), the MountainCar model estimator's tasks (``mountaincar.estimator: ray``); none for in-process
-    jobs. An actor asking 0 CPUs (``learner_cpus: 0``, ``worker_cpus: 0``) gets a bundle of 1 CPU."""
+    jobs. Each of ``learner.num_learners`` learners gets a bundle. An actor asking 0 CPUs (``learner_cpus: 0``,
+    ``worker_cpus: 0``) gets a bundle of 1 CPU."""
     _, cfg = resolve_config(config, overrides)
 
     def cpu(value: float) -> float:
@@ -126,7 +127,9 @@ def trial_bundles(config: str | Path, overrides: Sequence[str] = ()) -> list[tup
 
     workers, actors = getattr(cfg, "workers", None), getattr(cfg, "actors", None)
     if workers is not None and hasattr(workers, "num_workers"):
-        return [("learner", cpu(workers.learner_cpus))] + [
+        learners = cfg.learner.num_learners
+        names = ["learner"] if learners == 1 else [f"learner {r}" for r in range(learners)]
+        return [(name, cpu(workers.learner_cpus)) for name in names] + [
             (f"rollout worker {i}", cpu(workers.worker_cpus)) for i in range(workers.num_workers)]
     if actors is not None and getattr(actors, "rollout_workers", 0) > 0:
         return [(f"episode worker {i}", cpu(actors.collector_cpus)) for i in range(actors.rollout_workers)]

@@ -15,6 +15,7 @@ import torch
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, as_float32, make_env, spaces_of
 from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
+from distirl.nets.collective import Collective
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.gae import gae
 from distirl.rl.ppo import PPO, PPOConfig
@@ -60,10 +61,20 @@ class LearnerConfig:
     """Fragments produced more than this many versions ago are dropped and counted."""
     num_threads: int = 1
     """torch threads of the learner process."""
+    num_learners: int = 1
+    """Learner actors in a data-parallel group (Ray only; ``ppo`` and ``trpo``): each takes a share of every
+    minibatch and the gradients are all-reduced over gloo; the batch stays ``train_batch_size``."""
+    collective_timeout_s: float = 60.0
+    """A group collective that waits longer than this for a member fails (the member is taken as lost)."""
 
     def __post_init__(self) -> None:
         if self.train_batch_size < 1 or self.max_policy_lag < 0 or self.num_threads < 1:
             raise ValueError("learner.train_batch_size >= 1, max_policy_lag >= 0 and num_threads >= 1 are required")
+        if self.num_learners < 1 or self.collective_timeout_s <= 0:
+            raise ValueError("learner.num_learners >= 1 and learner.collective_timeout_s > 0 are required")
+        if self.num_learners > 1 and self.algorithm not in ("ppo", "trpo"):
+            raise ValueError(f"learner.num_learners: {self.num_learners} needs learner.algorithm ppo or trpo, "
+                             f"not {self.algorithm}")
 
 
 @dataclass(frozen=True)
@@ -209,6 +220,20 @@ class Learner:
         self.pending.append(fragment)
         self.pending_steps += fragment.num_steps
         return True
+
+    def join(self, collective: Collective) -> None:
+        """Update data-parallel in ``collective`` (a learner group whose members all hold this state and are given
+        the same fragments in the same order): each computes its share of every minibatch; PPO, TRPO and
+        adversarial reward learners only."""
+        if collective.world_size > 1 and not isinstance(self.algorithm, (PPO, TRPO)):
+            raise ValueError(f"learner.num_learners > 1 needs learner.algorithm ppo or trpo, "
+                             f"not {self.config.algorithm}")
+        join_reward = getattr(self.reward_learner, "join", None)
+        if collective.world_size > 1 and self.reward_learner is not None and join_reward is None:
+            raise ValueError(f"{type(self.reward_learner).__name__} cannot train in a learner group")
+        self.algorithm.collective = collective
+        if join_reward is not None:
+            join_reward(collective)
 
     def ready(self) -> bool:
         """Enough admitted steps for one update."""

@@ -7,6 +7,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from distirl.nets.collective import Collective, Solo, my_rows, reduce_gradients, share_mean
 from distirl.nets.policy import ActorCritic
 from distirl.rl.gae import standardize_advantages
 from distirl.types import Batch
@@ -53,28 +54,33 @@ class PPOConfig:
 
 
 def clipped_surrogate_loss(log_probs: torch.Tensor, old_log_probs: torch.Tensor, advantages: torch.Tensor,
-                           clip: float) -> torch.Tensor:
-    """L^CLIP = -E[min(rho * A, clip(rho, 1 - eps, 1 + eps) * A)], rho = pi / pi_old."""
+                           clip: float, rows: int | None = None) -> torch.Tensor:
+    """L^CLIP = -E[min(rho * A, clip(rho, 1 - eps, 1 + eps) * A)], rho = pi / pi_old; the expectation over
+    ``rows`` rows (default: these), of which these are a share (:func:`~distirl.nets.collective.share_mean`)."""
     ratio = torch.exp(log_probs - old_log_probs)
-    return -torch.min(ratio * advantages, torch.clamp(ratio, 1 - clip, 1 + clip) * advantages).mean()
+    terms = torch.min(ratio * advantages, torch.clamp(ratio, 1 - clip, 1 + clip) * advantages)
+    return -share_mean(terms, rows or len(terms))
 
 
 def clipped_value_loss(values: torch.Tensor, old_values: torch.Tensor, returns: torch.Tensor,
-                       clip: float) -> torch.Tensor:
-    """0.5 * E[max((V - R)^2, (V_old + clip(V - V_old, -c, c) - R)^2)]; plain MSE when clip is 0."""
-    unclipped = (values - returns) ** 2
-    if clip <= 0:
-        return 0.5 * unclipped.mean()
-    clipped = (old_values + torch.clamp(values - old_values, -clip, clip) - returns) ** 2
-    return 0.5 * torch.max(unclipped, clipped).mean()
+                       clip: float, rows: int | None = None) -> torch.Tensor:
+    """0.5 * E[max((V - R)^2, (V_old + clip(V - V_old, -c, c) - R)^2)]; plain MSE when clip is 0 (``rows`` as in
+    :func:`clipped_surrogate_loss`)."""
+    terms = (values - returns) ** 2
+    if clip > 0:
+        terms = torch.max(terms, (old_values + torch.clamp(values - old_values, -clip, clip) - returns) ** 2)
+    return 0.5 * share_mean(terms, rows or len(terms))
 
 
 class PPO:
-    """PPO update on an :class:`ActorCritic`; ``update(batch) -> metrics``."""
+    """PPO update on an :class:`ActorCritic`; ``update(batch) -> metrics``. In a learner group (``collective``)
+    every member holds the whole batch and computes the gradient of its share of each minibatch."""
 
-    def __init__(self, policy: ActorCritic, config: PPOConfig = PPOConfig(), seed: int = 0) -> None:
+    def __init__(self, policy: ActorCritic, config: PPOConfig = PPOConfig(), seed: int = 0,
+                 collective: Collective = Solo()) -> None:
         self.policy = policy
         self.config = config
+        self.collective = collective
         actor_params = [p for n, p in policy.named_parameters() if not n.startswith("critic")]
         self.optimizer = torch.optim.Adam(
             [{"params": actor_params}, {"params": policy.critic.parameters(), "weight_decay": config.weight_decay}],
@@ -94,31 +100,35 @@ class PPO:
         names = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
         stats: dict[str, list[float]] = {k: [] for k in names}
         stopped = False
+        params = list(pol.parameters())
         for _ in range(cfg.epochs):
             order = self.rng.permutation(n)
             for start in range(0, n, cfg.minibatch_size):
-                idx = torch.as_tensor(order[start:start + cfg.minibatch_size])
+                rows = order[start:start + cfg.minibatch_size]
+                m = len(rows)
+                adv = adv_all[torch.as_tensor(rows)]
+                if cfg.normalize_advantages:            # over the whole minibatch, which every member holds
+                    adv = standardize_advantages(adv)
+                share = my_rows(m, self.collective)
+                idx = torch.as_tensor(rows[share])
+                adv = adv[share]
                 dist = pol.distribution(x[idx])
                 lp = pol.log_prob(dist, acts[idx])
-                adv = adv_all[idx]
-                if cfg.normalize_advantages:
-                    adv = standardize_advantages(adv)
-                pl = clipped_surrogate_loss(lp, old_lp[idx], adv, cfg.clip)
-                vl = clipped_value_loss(pol.value(x[idx]), old_v[idx], ret[idx], cfg.vf_clip)
-                ent = pol.entropy(dist).mean()
+                pl = clipped_surrogate_loss(lp, old_lp[idx], adv, cfg.clip, rows=m)
+                vl = clipped_value_loss(pol.value(x[idx]), old_v[idx], ret[idx], cfg.vf_clip, rows=m)
+                ent = share_mean(pol.entropy(dist), m)
                 loss = pl + cfg.vf_coef * vl - cfg.ent_coef * ent
                 self.optimizer.zero_grad()
                 loss.backward()
-                nn.utils.clip_grad_norm_(pol.parameters(), cfg.max_grad_norm)
-                self.optimizer.step()
                 with torch.no_grad():
                     log_ratio = lp - old_lp[idx]
-                    kl = ((log_ratio.exp() - 1) - log_ratio).mean().item()
-                    stats["approx_kl"].append(kl)
-                    stats["clip_frac"].append(((log_ratio.exp() - 1).abs() > cfg.clip).float().mean().item())
-                stats["policy_loss"].append(pl.item())
-                stats["value_loss"].append(vl.item())
-                stats["entropy"].append(ent.item())
+                    kl = share_mean((log_ratio.exp() - 1) - log_ratio, m)
+                    clip_frac = share_mean(((log_ratio.exp() - 1).abs() > cfg.clip).float(), m)
+                summed = reduce_gradients(params, self.collective, (pl, vl, ent, kl, clip_frac))
+                nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                self.optimizer.step()
+                for name, value in zip(names, summed):
+                    stats[name].append(value)
             if cfg.target_kl > 0 and np.mean(stats["approx_kl"][-max(1, n // cfg.minibatch_size):]) > cfg.target_kl:
                 stopped = True
                 break

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from distirl.nets.collective import Collective, Solo, my_rows, reduce_gradients, reduce_scalars, share_mean
 from distirl.nets.policy import ActorCritic
 from distirl.rl.gae import standardize_advantages
 from distirl.types import Batch
@@ -157,14 +158,24 @@ def backtracking_line_search(f: Callable[[torch.Tensor], tuple[float, float]], x
 
 
 def fit_value(critic: nn.Module, x: torch.Tensor, returns: torch.Tensor, config: TRPOConfig,
-              optimizer: torch.optim.Optimizer, rng: np.random.Generator) -> float:
-    """Regress V(s) on the returns (MSE + L2 on weights); returns the final MSE."""
+              optimizer: torch.optim.Optimizer, rng: np.random.Generator, collective: Collective = Solo()) -> float:
+    """Regress V(s) on the returns (MSE + L2 on weights); returns the final MSE. In a learner group each member
+    computes its share of the rows (and of the L2 term) and the gradients are summed."""
     weights = [p for n, p in critic.named_parameters() if n.endswith("weight")]
+    params = list(critic.parameters())
 
-    def objective(idx: torch.Tensor | None = None) -> torch.Tensor:
-        xi, ri = (x, returns) if idx is None else (x[idx], returns[idx])
-        mse = ((critic(xi).squeeze(-1) - ri) ** 2).mean()
-        return mse + config.vf_l2 * sum((w ** 2).sum() for w in weights)
+    def objective(rows: np.ndarray) -> torch.Tensor:
+        idx = torch.as_tensor(rows[my_rows(len(rows), collective)])
+        mse = share_mean((critic(x[idx]).squeeze(-1) - returns[idx]) ** 2, len(rows))
+        return mse + config.vf_l2 / collective.world_size * sum((w ** 2).sum() for w in weights)
+
+    def descend(rows: np.ndarray) -> torch.Tensor:
+        optimizer.zero_grad()
+        loss = objective(rows)
+        loss.backward()
+        return torch.tensor(reduce_gradients(params, collective, [loss])[0])
+
+    everything = np.arange(len(x))
 
     if config.vf_optimizer == "lbfgs":
         # Each batch is a new objective: start L-BFGS afresh (as the seed's scipy fmin_l_bfgs_b call does).
@@ -172,35 +183,34 @@ def fit_value(critic: nn.Module, x: torch.Tensor, returns: torch.Tensor, config:
         # batch's first gradient with the previous batch's last one.
         optimizer.state.clear()
 
-        def closure() -> torch.Tensor:
-            optimizer.zero_grad()
-            loss = objective()
-            loss.backward()
-            return loss
-
-        optimizer.step(closure)
+        optimizer.step(lambda: descend(everything))
     else:
         n = len(x)
         for _ in range(config.vf_iters):
             order = rng.permutation(n)
             for s in range(0, n, config.vf_minibatch_size):
-                optimizer.zero_grad()
-                objective(torch.as_tensor(order[s:s + config.vf_minibatch_size])).backward()
+                descend(order[s:s + config.vf_minibatch_size])
                 optimizer.step()
     with torch.no_grad():
-        return float(((critic(x).squeeze(-1) - returns) ** 2).mean())
+        idx = torch.as_tensor(everything[my_rows(len(x), collective)])
+        return reduce_scalars([share_mean((critic(x[idx]).squeeze(-1) - returns[idx]) ** 2, len(x))],
+                              collective)[0]
 
 
 class TRPO:
     """TRPO update on an :class:`ActorCritic`; ``update(batch) -> metrics`` like :class:`PPO`.
 
     The surrogate's "old" policy is the current one at the start of the update (the batch's
-    behaviour log-probabilities differ only when the learner admitted lagged fragments).
+    behaviour log-probabilities differ only when the learner admitted lagged fragments). In a learner group
+    (``collective``) every member holds the whole batch and computes its share of the rows: the surrogate's
+    gradient, each Fisher-vector product and the line search's losses and KLs are summed over the group.
     """
 
-    def __init__(self, policy: ActorCritic, config: TRPOConfig = TRPOConfig(), seed: int = 0) -> None:
+    def __init__(self, policy: ActorCritic, config: TRPOConfig = TRPOConfig(), seed: int = 0,
+                 collective: Collective = Solo()) -> None:
         self.policy = policy
         self.config = config
+        self.collective = collective
         self.params = [p for n, p in policy.named_parameters() if not n.startswith("critic") and p.requires_grad]
         if config.vf_optimizer == "lbfgs":
             self.optimizer: torch.optim.Optimizer = torch.optim.LBFGS(
@@ -211,12 +221,14 @@ class TRPO:
 
     def update(self, batch: Batch) -> dict[str, float]:
         """One natural-gradient step under the KL bound, then the value fit."""
-        cfg, pol = self.config, self.policy
-        x = pol.normalize(batch.obs)
-        acts = torch.as_tensor(batch.actions)
+        cfg, pol, group = self.config, self.policy, self.collective
+        x_all = pol.normalize(batch.obs)
+        n = len(batch)
         adv = torch.as_tensor(batch.advantages)
-        if cfg.normalize_advantages:
+        if cfg.normalize_advantages:                # over the whole batch, which every member holds
             adv = standardize_advantages(adv)
+        mine = my_rows(n, group)
+        x, acts, adv = x_all[mine], torch.as_tensor(batch.actions)[mine], adv[mine]
         with torch.no_grad():
             old_dist = pol.distribution(x)
             old_lp = pol.log_prob(old_dist, acts)
@@ -224,19 +236,23 @@ class TRPO:
         def surrogate_loss() -> tuple[torch.Tensor, torch.distributions.Distribution]:
             dist = pol.distribution(x)
             ratio = torch.exp(pol.log_prob(dist, acts) - old_lp)
-            return -(ratio * adv).mean() - cfg.ent_coef * pol.entropy(dist).mean(), dist
+            return -share_mean(ratio * adv, n) - cfg.ent_coef * share_mean(pol.entropy(dist), n), dist
 
         def mean_kl(dist: torch.distributions.Distribution) -> torch.Tensor:
             kl = torch.distributions.kl_divergence(old_dist, dist)
-            return (kl if pol.discrete else kl.sum(-1)).mean()
+            return share_mean(kl if pol.discrete else kl.sum(-1), n)
 
-        loss, _ = surrogate_loss()
-        g = flat_grad(loss, self.params)
+        local_loss, _ = surrogate_loss()
+        g = flat_grad(local_loss, self.params)
+        loss = torch.tensor(reduce_scalars([local_loss], group)[0])
+        group.all_reduce_sum(g)
         kl_graph = mean_kl(pol.distribution(x))
         grad_kl = flat_grad(kl_graph, self.params, create_graph=True)
 
         def Fvp(v: torch.Tensor) -> torch.Tensor:
-            return fisher_vector_product(kl_graph, self.params, v, cfg.damping, grad_kl=grad_kl)
+            fv = fisher_vector_product(kl_graph, self.params, v, grad_kl=grad_kl)
+            group.all_reduce_sum(fv)
+            return fv + cfg.damping * v
 
         stepdir = conjugate_gradient(Fvp, -g, cfg.cg_iters)
         shs = 0.5 * torch.dot(stepdir, Fvp(stepdir))
@@ -252,7 +268,8 @@ class TRPO:
                 set_flat_params(self.params, theta)
                 with torch.no_grad():
                     new_loss, new_dist = surrogate_loss()
-                    return float(new_loss), float(mean_kl(new_dist))
+                    summed = reduce_scalars([new_loss, mean_kl(new_dist)], group)
+                    return summed[0], summed[1]
 
             res = backtracking_line_search(evaluate, x0, fullstep, loss0=float(loss.detach()),
                                            expected_improve=expected, max_kl=cfg.max_kl,
@@ -262,8 +279,9 @@ class TRPO:
             accepted, kl, frac, backtracks = res.accepted, res.kl, res.step_frac, res.backtracks
             out["expected_improve"] = expected
         with torch.no_grad():
-            out["entropy"] = float(pol.entropy(pol.distribution(x)).mean())
-        out["value_loss"] = fit_value(pol.critic, x, torch.as_tensor(batch.returns), cfg, self.optimizer, self.rng)
+            out["entropy"] = reduce_scalars([share_mean(pol.entropy(pol.distribution(x)), n)], group)[0]
+        out["value_loss"] = fit_value(pol.critic, x_all, torch.as_tensor(batch.returns), cfg, self.optimizer,
+                                      self.rng, group)
         out.update(policy_kl=kl, step_frac=frac, backtracks=float(backtracks), accepted=float(accepted))
         if not pol.discrete:
             out["log_std"] = float(pol.log_std.mean().item())

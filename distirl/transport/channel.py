@@ -15,10 +15,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import zmq
 
 from distirl.transport.auth import CurveServer, Endpoint, curve_client, sender_of
-from distirl.transport.wire import DEFAULT_MAX_BYTES, MAX_HEADER_BYTES, Message, WireError, decode, encode
+from distirl.transport.wire import DEFAULT_MAX_BYTES, MAX_HEADER_BYTES, Message, WireError, decode, encode, pack, unpack
 from distirl.types import Fragment
 
 log = logging.getLogger(__name__)
@@ -74,6 +75,16 @@ def message_fragment(message: Message) -> Fragment:
                                     actor_id=message.actor_id, seq=message.seq)
     except (TypeError, ValueError) as exc:
         raise WireError("bad_fragment", str(exc)) from None
+
+
+def pack_fragments(fragments: list[Fragment]) -> np.ndarray:
+    """Fragments as one uint8 buffer (what a learner group's all-gather moves)."""
+    return pack([fragment_message(f) for f in fragments])
+
+
+def unpack_fragments(buffer: np.ndarray, max_bytes: int = DEFAULT_MAX_BYTES) -> list[Fragment]:
+    """The fragments of :func:`pack_fragments`, each checked as a received message is."""
+    return [message_fragment(m) for m in unpack(buffer, max_bytes=max_bytes)]
 
 
 class TrajectorySender:

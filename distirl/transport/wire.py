@@ -146,3 +146,48 @@ def _spec(spec: Any) -> tuple[str, str, tuple[int, ...]]:
             and all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**40 for s in shape)):
         raise WireError("bad_header", f"array {name!r}: shape must be at most {MAX_NDIM} non-negative ints")
     return name, dtype, tuple(shape)
+
+
+def pack(messages: Sequence[Message]) -> np.ndarray:
+    """Several messages in one uint8 buffer (for a collective that moves bytes): per message its frame count and
+    frame lengths (little-endian uint64), then the frames."""
+    sizes: list[int] = []
+    frames: list[Any] = []
+    for m in messages:
+        fs = encode(m)
+        sizes.append(len(fs))
+        sizes.extend(len(memoryview(f).cast("B")) for f in fs)
+        frames.extend(fs)
+    index = np.array([len(messages), *sizes], "<u8").view(np.uint8)
+    return np.concatenate([index, *(np.frombuffer(memoryview(f).cast("B"), np.uint8) for f in frames)])
+
+
+def unpack(buffer: np.ndarray, *, max_bytes: int = DEFAULT_MAX_BYTES) -> list[Message]:
+    """The messages of :func:`pack`, each checked as :func:`decode` checks one; a buffer that does not add up
+    raises :class:`WireError` (``bad_pack``)."""
+    buf = np.ascontiguousarray(buffer, np.uint8)
+
+    def word(i: int) -> int:
+        if 8 * (i + 1) > len(buf):
+            raise WireError("bad_pack", f"index word {i} beyond a buffer of {len(buf)} bytes")
+        return int(buf[8 * i:8 * (i + 1)].view("<u8")[0])
+
+    count, i, lengths = word(0), 1, []
+    for _ in range(count):
+        n = word(i)
+        if not 1 <= n <= MAX_ARRAYS + 1:
+            raise WireError("bad_pack", f"a message of {n} frames")
+        lengths.append([word(i + 1 + k) for k in range(n)])
+        i += 1 + n
+    offset, out = 8 * i, []
+    for frame_lengths in lengths:
+        frames = []
+        for n in frame_lengths:
+            if offset + n > len(buf):
+                raise WireError("bad_pack", f"frames run past the end of a buffer of {len(buf)} bytes")
+            frames.append(buf[offset:offset + n].data)
+            offset += n
+        out.append(decode(frames, max_bytes=max_bytes))
+    if offset != len(buf):
+        raise WireError("bad_pack", f"{len(buf) - offset} bytes left over")
+    return out

@@ -1,0 +1,123 @@
+"""Data-parallel training over a group of learner processes: the collective and the minibatch split.
+
+Every member of a learner group holds the whole global batch (gathered once per update) and identical weights.
+For each minibatch of ``m`` rows, member ``r`` computes the loss of its share of the rows as ``sum / m``; the
+gradients are summed over the group with one all-reduce, so every member takes the same step as one learner
+computing ``mean`` over all ``m`` rows. :class:`Solo` is the one-member case and costs nothing.
+"""
+from __future__ import annotations
+
+import datetime
+from collections.abc import Iterable, Sequence
+from typing import Protocol
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+
+class Collective(Protocol):
+    """What a data-parallel update needs from the group it runs in."""
+
+    rank: int
+    world_size: int
+
+    def all_reduce_sum(self, flat: torch.Tensor) -> None:
+        """Sum a flat float tensor over the group, in place."""
+        ...
+
+    def all_gather_bytes(self, data: np.ndarray) -> list[np.ndarray]:
+        """Every member's uint8 buffer, in rank order."""
+        ...
+
+
+class Solo:
+    """A group of one: the reductions are the identity."""
+
+    rank = 0
+    world_size = 1
+
+    def all_reduce_sum(self, flat: torch.Tensor) -> None:
+        """Nothing to sum with."""
+
+    def all_gather_bytes(self, data: np.ndarray) -> list[np.ndarray]:
+        """Only this member's buffer."""
+        return [data]
+
+
+class GlooGroup:
+    """A ``torch.distributed`` process group over gloo (TCP), one per learner process.
+
+    ``address`` is ``tcp://host:port`` of member 0's rendezvous store; every member calls this with the same
+    address and world size and its own rank, and the call returns once all have joined (or raises after
+    ``timeout_s``).
+    """
+
+    def __init__(self, address: str, rank: int, world_size: int, timeout_s: float = 60.0) -> None:
+        if not 0 <= rank < world_size:
+            raise ValueError(f"rank {rank} is outside a group of {world_size}")
+        if dist.is_initialized():
+            dist.destroy_process_group()
+        dist.init_process_group("gloo", init_method=address, rank=rank, world_size=world_size,
+                                timeout=datetime.timedelta(seconds=timeout_s))
+        self.rank, self.world_size = rank, world_size
+
+    def all_reduce_sum(self, flat: torch.Tensor) -> None:
+        """One gloo all-reduce (SUM)."""
+        dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+
+    def all_gather_bytes(self, data: np.ndarray) -> list[np.ndarray]:
+        """Sizes first, then the buffers padded to the largest."""
+        sizes = torch.zeros(self.world_size, dtype=torch.int64)
+        sizes[self.rank] = len(data)
+        dist.all_reduce(sizes, op=dist.ReduceOp.SUM)
+        longest = int(sizes.max())
+        mine = torch.zeros(longest, dtype=torch.uint8)
+        mine[:len(data)] = torch.from_numpy(np.ascontiguousarray(data, np.uint8))
+        parts = [torch.empty(longest, dtype=torch.uint8) for _ in range(self.world_size)]
+        dist.all_gather(parts, mine)
+        return [p[:int(n)].numpy() for p, n in zip(parts, sizes)]
+
+    def close(self) -> None:
+        """Leave the group."""
+        if dist.is_initialized():
+            dist.destroy_process_group()
+
+
+def my_rows(m: int, collective: Collective) -> slice:
+    """The contiguous share of a minibatch of ``m`` rows that this member computes."""
+    r, w = collective.rank, collective.world_size
+    return slice(r * m // w, (r + 1) * m // w)
+
+
+def share_mean(values: torch.Tensor, m: int) -> torch.Tensor:
+    """This member's part of a mean over ``m`` rows: ``sum(values) / m`` (the group's parts add up to the mean)."""
+    return values.sum() / m
+
+
+def reduce_gradients(params: Sequence[torch.nn.Parameter], collective: Collective,
+                     extras: Iterable[float] = ()) -> list[float]:
+    """Sum every parameter's gradient over the group in place (a missing gradient counts as zero), together with
+    ``extras`` (scalars such as this member's share of a loss); returns the summed extras."""
+    extras = [float(e) for e in extras]
+    if collective.world_size == 1:
+        return extras
+    grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
+    flat = torch.cat([g.reshape(-1) for g in grads] + [torch.tensor(extras, dtype=grads[0].dtype)])
+    collective.all_reduce_sum(flat)
+    offset = 0
+    for p, g in zip(params, grads):
+        n = g.numel()
+        p.grad = flat[offset:offset + n].view_as(p).clone()
+        offset += n
+    return flat[offset:].tolist()
+
+
+def reduce_scalars(values: Iterable[float], collective: Collective) -> list[float]:
+    """Sum a few float64 scalars over the group."""
+    values = [float(v) for v in values]
+    if collective.world_size == 1:
+        return values
+    t = torch.tensor(values, dtype=torch.float64)
+    collective.all_reduce_sum(t)
+    return t.tolist()
