@@ -70,7 +70,7 @@ class LearnerWorker:
     def rendezvous(self) -> str:
         """An address for the group's rendezvous on this member's host (member 0 serves it)."""
         host = bind_host(self.multi_node)
-        return f"tcp://{host}:{free_port(host)}"
+        return f"{host}:{free_port(host)}"
 
     def join_group(self, address: str, world_size: int, timeout_s: float) -> int:
         """Form the gloo group with the other members (blocks until all join); returns this process id."""

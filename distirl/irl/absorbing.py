@@ -80,6 +80,10 @@ class AbsorbingRewardLearner:
         self.needs_log_probs = self.inner.needs_log_probs
         self._zero_action = absorbing_actions(expert.actions, 1)
 
+    def join(self, collective: Any) -> None:
+        """Train the inner discriminator data-parallel in ``collective``."""
+        self.inner.join(collective)
+
     def update(self, batch: Transitions, log_prob: Any = None) -> dict[str, float]:
         """Train on a policy batch of env transitions (augmented here)."""
         return self.inner.update(with_absorbing(batch), self._augmented_log_prob(log_prob))

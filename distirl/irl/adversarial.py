@@ -151,7 +151,7 @@ class AdversarialRewardLearner(ABC):
         optimizer.zero_grad()
         (loss * weight).backward()
         params = [p for group in optimizer.param_groups for p in group["params"]]
-        values = [weight * float(v) for v in (loss, *extras.values())]
+        values = [weight * float(torch.as_tensor(v).detach()) for v in (loss, *extras.values())]
         summed = reduce_gradients(params, self.collective, values)
         optimizer.step()
         return dict(zip(["disc_loss", *extras], summed))

@@ -46,42 +46,45 @@ class Solo:
 
 
 class GlooGroup:
-    """A ``torch.distributed`` process group over gloo (TCP), one per learner process.
+    """A gloo process group (TCP) of ``world_size`` members, built directly from a rendezvous store, so that a
+    process can leave one and join another (and tests can run several members in one process).
 
-    ``address`` is ``tcp://host:port`` of member 0's rendezvous store; every member calls this with the same
-    address and world size and its own rank, and the call returns once all have joined (or raises after
-    ``timeout_s``).
+    ``address`` is ``host:port`` of the store that member 0 serves; every member calls this with the same address
+    and world size and its own rank; it returns once all have joined (or raises after ``timeout_s``). Gloo's TCP
+    links are not authenticated: a group binds loopback on one node and the cluster's own addresses on several.
     """
 
     def __init__(self, address: str, rank: int, world_size: int, timeout_s: float = 60.0) -> None:
         if not 0 <= rank < world_size:
             raise ValueError(f"rank {rank} is outside a group of {world_size}")
-        if dist.is_initialized():
-            dist.destroy_process_group()
-        dist.init_process_group("gloo", init_method=address, rank=rank, world_size=world_size,
-                                timeout=datetime.timedelta(seconds=timeout_s))
+        host, _, port = address.rpartition(":")
+        timeout = datetime.timedelta(seconds=timeout_s)
+        self._store = dist.TCPStore(host, int(port), world_size, rank == 0, timeout=timeout)
+        self._pg = dist.ProcessGroupGloo(self._store, rank, world_size, timeout)
         self.rank, self.world_size = rank, world_size
 
     def all_reduce_sum(self, flat: torch.Tensor) -> None:
         """One gloo all-reduce (SUM)."""
-        dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+        opts = dist.AllreduceOptions()
+        opts.reduceOp = dist.ReduceOp.SUM
+        self._pg.allreduce([flat], opts).wait()
 
     def all_gather_bytes(self, data: np.ndarray) -> list[np.ndarray]:
         """Sizes first, then the buffers padded to the largest."""
-        sizes = torch.zeros(self.world_size, dtype=torch.int64)
+        sizes = torch.zeros(self.world_size, dtype=torch.float64)
         sizes[self.rank] = len(data)
-        dist.all_reduce(sizes, op=dist.ReduceOp.SUM)
-        longest = int(sizes.max())
-        mine = torch.zeros(longest, dtype=torch.uint8)
+        self.all_reduce_sum(sizes)
+        counts = [int(n) for n in sizes.tolist()]
+        mine = torch.zeros(max(counts), dtype=torch.uint8)
         mine[:len(data)] = torch.from_numpy(np.ascontiguousarray(data, np.uint8))
-        parts = [torch.empty(longest, dtype=torch.uint8) for _ in range(self.world_size)]
-        dist.all_gather(parts, mine)
-        return [p[:int(n)].numpy() for p, n in zip(parts, sizes)]
+        parts = [torch.empty(max(counts), dtype=torch.uint8) for _ in range(self.world_size)]
+        self._pg.allgather([parts], [mine]).wait()
+        return [p[:n].numpy() for p, n in zip(parts, counts)]
 
     def close(self) -> None:
         """Leave the group."""
-        if dist.is_initialized():
-            dist.destroy_process_group()
+        self._pg = None
+        self._store = None
 
 
 def my_rows(m: int, collective: Collective) -> slice:
@@ -99,7 +102,7 @@ def reduce_gradients(params: Sequence[torch.nn.Parameter], collective: Collectiv
                      extras: Iterable[float] = ()) -> list[float]:
     """Sum every parameter's gradient over the group in place (a missing gradient counts as zero), together with
     ``extras`` (scalars such as this member's share of a loss); returns the summed extras."""
-    extras = [float(e) for e in extras]
+    extras = [float(e.detach()) if isinstance(e, torch.Tensor) else float(e) for e in extras]
     if collective.world_size == 1:
         return extras
     grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
@@ -115,7 +118,7 @@ def reduce_gradients(params: Sequence[torch.nn.Parameter], collective: Collectiv
 
 def reduce_scalars(values: Iterable[float], collective: Collective) -> list[float]:
     """Sum a few float64 scalars over the group."""
-    values = [float(v) for v in values]
+    values = [float(v.detach()) if isinstance(v, torch.Tensor) else float(v) for v in values]
     if collective.world_size == 1:
         return values
     t = torch.tensor(values, dtype=torch.float64)

@@ -1,0 +1,208 @@
+"""A data-parallel learner group: N members on the same global batch hold identical weights after every update,
+and equal one learner's to 1e-5 (PPO, TRPO, GAIL); VAIL's beta is the same on every member. The members run as
+threads of this process, each in its own gloo group."""
+from __future__ import annotations
+
+import functools
+import threading
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from distirl.actors.learner_worker import free_port
+from distirl.actors.runner import backend_kwargs
+from distirl.envs.make import spaces_of
+from distirl.jobs.imitation import REWARD_SECTION, load_job_demos, make_reward_learner
+from distirl.jobs.training import resolve_config
+from distirl.nets.collective import GlooGroup, Solo, my_rows, reduce_gradients
+from distirl.rl.offpolicy import make_learner
+from distirl.rl.rollout import Sampler
+from distirl.transport.channel import pack_fragments, unpack_fragments
+
+SMALL = ["learner.train_batch_size=600", "ppo.epochs=2", "ppo.minibatch_size=75", "env.num_envs=2",
+         "rollout.fragment_length=100"]
+CASES = {
+    "ppo": ("configs/ppo_inverted_pendulum.yaml", SMALL),
+    "trpo": ("configs/gail_trpo_hopper.yaml", ["learner.train_batch_size=400", "env.num_envs=2",
+                                               "rollout.fragment_length=100", "trpo.vf_optimizer=adam",
+                                               "trpo.vf_iters=2", "trpo.vf_minibatch_size=75"]),
+    "trpo-lbfgs": ("configs/gail_trpo_hopper.yaml", ["learner.train_batch_size=400", "env.num_envs=2",
+                                                     "rollout.fragment_length=100", "trpo.vf_iters=5"]),
+    "gail": ("configs/gail_invertedpendulum.yaml", SMALL),
+    "vail": ("configs/vail_hopper.yaml", SMALL + ["vail.minibatch_size=75", "vail.i_c=0.01", "vail.alpha_beta=0.1"]),
+}
+
+
+def _setup(case: str) -> tuple[dict[str, Any], list]:
+    """Learner arguments (a reward learner for the imitation jobs) and one global batch of fragments."""
+    config, sets = CASES[case]
+    _, cfg = resolve_config(config, sets)
+    extra = None
+    if hasattr(cfg, "imitation"):
+        obs_space, act_space = spaces_of(cfg.env)
+        expert = load_job_demos(cfg.env, cfg.imitation).transitions(cfg.imitation.subsample, 0)
+        extra = dict(reward_learner=functools.partial(
+            make_reward_learner, cfg.job, obs_dim=int(obs_space.shape[0]), act_dim=int(act_space.shape[0]),
+            discrete=isinstance(act_space, gym.spaces.Discrete), config=getattr(cfg, REWARD_SECTION[cfg.job]),
+            schedule=cfg.adversarial, expert=expert, seed=0))
+    learner_kwargs, sampler_kwargs = backend_kwargs(cfg, 1, extra)
+    sampler = Sampler(**sampler_kwargs[0])
+    fragments = [sampler.sample() for _ in range(cfg.learner.train_batch_size // sampler.sample().num_steps)]
+    sampler.close()
+    return learner_kwargs, fragments
+
+
+def _train(n: int, learner_kwargs: dict[str, Any], fragments: list, updates: int = 2) -> list[Any]:
+    """n members (one when n is 1, no collective), each given the whole batch ``updates`` times."""
+    learners = [make_learner(**learner_kwargs) for _ in range(n)]    # seeded alike: identical at the start
+    address = f"127.0.0.1:{free_port('127.0.0.1')}"
+    errors: list[BaseException] = []
+
+    def member(r: int) -> None:
+        try:
+            if n > 1:
+                learners[r].join(GlooGroup(address, r, n, timeout_s=60))
+            for _ in range(updates):
+                for f in fragments:
+                    learners[r].add(f)
+                learners[r].update()
+        except BaseException as exc:  # surfaced in the test thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=member, args=(r,)) for r in range(n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert not errors, errors
+    return learners
+
+
+def _flat(tree: Any) -> np.ndarray:
+    """Every float tensor / array of a state tree but its optimisers', in key order, as one vector."""
+    if isinstance(tree, dict):      # networks only: an optimiser's state only appears after its first step
+        parts = [_flat(tree[k]) for k in sorted(tree, key=str) if k != "optimizer"]
+        return np.concatenate(parts) if parts else np.zeros(0)
+    if isinstance(tree, (list, tuple)):
+        parts = [_flat(x) for x in tree]
+        return np.concatenate(parts) if parts else np.zeros(0)
+    if isinstance(tree, torch.Tensor) and tree.is_floating_point():
+        return tree.detach().double().reshape(-1).numpy()
+    if isinstance(tree, np.ndarray) and np.issubdtype(tree.dtype, np.floating):
+        return tree.astype(np.float64).reshape(-1)
+    return np.zeros(0)
+
+
+def _state(learner: Any) -> dict[str, np.ndarray]:
+    out = {"policy": _flat(learner.weights())}
+    if learner.reward_learner is not None:
+        out["reward_learner"] = _flat(learner.reward_learner.state())
+    return out
+
+
+@pytest.mark.parametrize("case", ["ppo", "trpo", "trpo-lbfgs", "gail"])
+def test_two_learners_hold_one_learners_weights(case):
+    learner_kwargs, fragments = _setup(case)
+    one = _state(_train(1, learner_kwargs, fragments)[0])
+    a, b = (_state(m) for m in _train(2, learner_kwargs, fragments))
+    start = _state(make_learner(**learner_kwargs))
+    for key in one:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=f"{key}: the members differ")
+        assert np.abs(one[key] - start[key]).max() > 1e-3, f"{key}: the update moved nothing"
+        np.testing.assert_allclose(a[key], one[key], rtol=1e-5, atol=1e-5, err_msg=f"{key}: N = 2 != N = 1")
+
+
+def test_vail_members_share_beta_and_weights():
+    learner_kwargs, fragments = _setup("vail")
+    a, b = _train(2, learner_kwargs, fragments)
+    beta0 = make_learner(**learner_kwargs).reward_learner.beta
+    assert a.reward_learner.beta == b.reward_learner.beta != beta0
+    for key, value in _state(a).items():
+        np.testing.assert_array_equal(value, _state(b)[key], err_msg=key)
+
+
+def test_gradient_sum_over_shares_is_the_full_minibatch_mean():
+    """reduce_gradients over 3 members' shares (sum / m) == the gradient of the mean over all m rows."""
+    torch.manual_seed(0)
+    w = torch.nn.Parameter(torch.randn(4))
+    x = torch.randn(10, 4)
+    (x @ w).pow(2).mean().backward()
+    want = w.grad.clone()
+    address = f"127.0.0.1:{free_port('127.0.0.1')}"
+    got: dict[int, torch.Tensor] = {}
+
+    def member(r: int) -> None:
+        group = GlooGroup(address, r, 3, timeout_s=30)
+        p = torch.nn.Parameter(w.detach().clone())
+        rows = x[my_rows(10, group)]
+        ((rows @ p).pow(2).sum() / 10).backward()
+        reduce_gradients([p], group)
+        got[r] = p.grad
+
+    threads = [threading.Thread(target=member, args=(r,)) for r in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert sorted(got) == [0, 1, 2] and [my_rows(10, Solo())] == [slice(0, 10)]
+    for r in range(3):
+        torch.testing.assert_close(got[r], want, rtol=1e-6, atol=1e-6)
+
+
+def test_fragments_survive_the_gather_buffer_and_a_cut_one_is_refused():
+    _, fragments = _setup("ppo")
+    buf = pack_fragments(fragments[:2])
+    back = unpack_fragments(buf)
+    assert len(back) == 2 and all(np.array_equal(x.obs, y.obs) and x.seq == y.seq for x, y in zip(back, fragments))
+    assert unpack_fragments(pack_fragments([])) == []
+    with pytest.raises(ValueError, match="bad_pack"):
+        unpack_fragments(buf[:-3])
+
+
+@pytest.mark.ray
+def test_a_two_learner_group_on_ray_trains_in_step_and_survives_losing_a_member(ray_session):
+    from distirl.actors.runner import make_backend
+
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "learner.num_learners=2",
+                                                          "workers.step_timeout_s=2", "ppo.epochs=2"])
+    backend = make_backend(cfg, num_workers=2, serial=False, address=None)
+
+    def weights() -> list[np.ndarray]:
+        return [_flat(ray_session.get(m.get_weights.remote())[1]) for m in backend.learners.members]
+
+    try:
+        metrics = []
+        for _ in range(3):
+            metrics.append(backend.train_step())
+            backend.broadcast()
+            a, b = weights()
+            np.testing.assert_array_equal(a, b)
+        assert [m["policy_version"] for m in metrics] == [1, 2, 3] and metrics[-1]["num_learners"] == 2
+        assert all(m["batch_steps"] >= 1024 for m in metrics)        # the global batch, gathered from both shards
+        assert metrics[-1]["admitted_fragments"] >= 3 * 1024 // 500  # summed over both members' sockets
+        backend.state()
+        ray_session.kill(backend.learners.members[1], no_restart=False)
+        versions = []
+        for _ in range(3):
+            versions.append(backend.train_step()["policy_version"])
+            backend.broadcast()
+        a, b = weights()
+        np.testing.assert_array_equal(a, b)                          # the new member rejoined from member 0
+        assert versions == [4, 5, 6] and backend.learner_restarts == 1
+        assert np.isfinite(backend.evaluate(1))
+    finally:
+        backend.close()
+
+
+def test_a_serial_run_refuses_a_learner_group_and_sac_refuses_one():
+    from distirl.actors.runner import make_backend
+    from distirl.config import ConfigError
+
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.num_learners=2"])
+    with pytest.raises(ConfigError, match="learner.num_learners: 2 needs Ray"):
+        make_backend(cfg, num_workers=1, serial=True, address=None)
+    with pytest.raises(ConfigError, match="learner.num_learners"):
+        resolve_config("configs/sac_pendulum.yaml", ["learner.num_learners=2"])
