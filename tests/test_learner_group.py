@@ -3,19 +3,16 @@ and equal one learner's to 1e-5 (PPO, TRPO, GAIL); VAIL's beta is the same on ev
 threads of this process, each in its own gloo group."""
 from __future__ import annotations
 
-import functools
 import threading
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
 from distirl.actors.learner_worker import free_port
 from distirl.actors.runner import backend_kwargs
-from distirl.envs.make import spaces_of
-from distirl.jobs.imitation import REWARD_SECTION, load_job_demos, make_reward_learner
+from distirl.jobs.imitation import load_job_demos, reward_learner_factory
 from distirl.jobs.training import resolve_config
 from distirl.nets.collective import GlooGroup, Solo, my_rows, reduce_gradients
 from distirl.rl.offpolicy import make_learner
@@ -42,12 +39,8 @@ def _setup(case: str) -> tuple[dict[str, Any], list]:
     _, cfg = resolve_config(config, sets)
     extra = None
     if hasattr(cfg, "imitation"):
-        obs_space, act_space = spaces_of(cfg.env)
         expert = load_job_demos(cfg.env, cfg.imitation).transitions(cfg.imitation.subsample, 0)
-        extra = dict(reward_learner=functools.partial(
-            make_reward_learner, cfg.job, obs_dim=int(obs_space.shape[0]), act_dim=int(act_space.shape[0]),
-            discrete=isinstance(act_space, gym.spaces.Discrete), config=getattr(cfg, REWARD_SECTION[cfg.job]),
-            schedule=cfg.adversarial, expert=expert, seed=0))
+        extra = dict(reward_learner=reward_learner_factory(cfg, expert))
     learner_kwargs, sampler_kwargs = backend_kwargs(cfg, 1, extra)
     sampler = Sampler(**sampler_kwargs[0])
     fragments = [sampler.sample() for _ in range(cfg.learner.train_batch_size // sampler.sample().num_steps)]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -163,6 +164,16 @@ def make_reward_learner(name: str, *, obs_dim: int, act_dim: int, discrete: bool
     return make(obs_dim=obs_dim, expert=expert)
 
 
+def reward_learner_factory(cfg: ImitationJobConfig, expert: Transitions) -> Callable[[], Any]:
+    """A zero-argument factory of the job's reward learner on ``expert`` (it travels to a learner actor)."""
+    obs_space, act_space = spaces_of(cfg.env)
+    discrete = isinstance(act_space, gym.spaces.Discrete)
+    act_dim = int(act_space.n) if discrete else int(act_space.shape[0])
+    return functools.partial(make_reward_learner, cfg.job, obs_dim=int(obs_space.shape[0]), act_dim=act_dim,
+                             discrete=discrete, config=getattr(cfg, REWARD_SECTION[cfg.job]),
+                             schedule=cfg.adversarial, expert=expert, seed=cfg.run.seed)
+
+
 def init_policy(policy: ActorCritic, *, weights: dict[str, np.ndarray] | None, bc: BCConfig | None,
                 expert: Transitions | None, seed: int) -> dict[str, float]:
     """Load warm-start weights and/or run behavioural cloning on the fresh policy."""
@@ -201,13 +212,8 @@ def run_imitation_job(cfg: ImitationJobConfig, folder: Any, ctx: Any) -> dict[st
     if cfg.imitation.target_score > 0:
         target = rand + cfg.imitation.target_score * (expert_ret - rand)
         cfg = replace(cfg, eval=replace(cfg.eval, target_return=target))
-    discrete = isinstance(act_space, gym.spaces.Discrete)
     expert = demos.transitions(cfg.imitation.subsample, cfg.run.seed)
-    act_dim = int(act_space.n) if discrete else int(act_space.shape[0])
-    factory = functools.partial(make_reward_learner, cfg.job, obs_dim=int(obs_space.shape[0]), act_dim=act_dim,
-                                discrete=discrete, config=getattr(cfg, REWARD_SECTION[cfg.job]),
-                                schedule=cfg.adversarial,
-                                expert=expert, seed=cfg.run.seed)
+    factory = reward_learner_factory(cfg, expert)
     policy_init = None
     if weights is not None or cfg.imitation.bc_warm_start:
         policy_init = functools.partial(init_policy, weights=weights, seed=cfg.run.seed,

@@ -1,0 +1,127 @@
+"""Update throughput of a learner group: N = 1 against N = 2 learner processes on one fixed batch, no sampling.
+
+Each member is its own process with one torch thread. It samples the config's global batch once (the same seed for
+every member), keeps its shard (every N-th fragment, as the sharded workers deliver it) and then, per update, does
+what a LearnerWorker's ``step`` does: pack its shard, all-gather every member's, unpack, admit, update (each member
+computing its share of every minibatch, the gradients summed over gloo). The figure is env steps of updates per
+second (batch / seconds per update), median over ``--repeats`` timed updates after one warm-up; N = 1 and N = 2
+run back to back. Also timed: one all-reduce of the policy's and the discriminator's parameter count (median of 200).
+
+    python -m bench.learners --config configs/gail_hopper.yaml --config configs/bench_gail_hopper_cluster.yaml
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import multiprocessing as mp
+import statistics
+import time
+from typing import Any
+
+from distirl.hardware import cpu_info
+
+
+def _learner_kwargs(config: str) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    from distirl.actors.runner import backend_kwargs
+    from distirl.jobs.imitation import load_job_demos, reward_learner_factory
+    from distirl.jobs.training import resolve_config
+
+    _, cfg = resolve_config(config, [])
+    extra = None
+    if hasattr(cfg, "imitation"):
+        expert = load_job_demos(cfg.env, cfg.imitation).transitions(cfg.imitation.subsample, cfg.run.seed)
+        extra = dict(reward_learner=reward_learner_factory(cfg, expert))
+    learner_kwargs, sampler_kwargs = backend_kwargs(cfg, 1, extra)
+    return cfg, learner_kwargs, sampler_kwargs[0]
+
+
+def member(config: str, rank: int, size: int, address: str, repeats: int, out: Any) -> None:
+    """One learner process: sample, shard, then warm-up + ``repeats`` timed gather-and-update steps."""
+    import numpy as np
+    import torch
+
+    from distirl.nets.collective import GlooGroup, Solo
+    from distirl.rl.offpolicy import make_learner
+    from distirl.rl.rollout import Sampler
+    from distirl.transport.channel import pack_fragments, unpack_fragments
+
+    torch.set_num_threads(1)
+    cfg, learner_kwargs, sampler_kwargs = _learner_kwargs(config)
+    sampler = Sampler(**sampler_kwargs)
+    batch, steps = [], 0
+    while steps < cfg.learner.train_batch_size:
+        batch.append(sampler.sample())
+        steps += batch[-1].num_steps
+    sampler.close()
+    shard = batch[rank::size]
+    learner = make_learner(**learner_kwargs)
+    group = GlooGroup(address, rank, size, timeout_s=600) if size > 1 else Solo()
+    learner.join(group)
+    times = []
+    for i in range(repeats + 1):
+        t0 = time.perf_counter()
+        mine = [dataclasses.replace(f, policy_version=learner.version) for f in shard]
+        parts = group.all_gather_bytes(pack_fragments(mine))
+        for part in parts:
+            for f in unpack_fragments(part):
+                learner.add(f)
+        learner.update()
+        if i > 0:
+            times.append(time.perf_counter() - t0)
+    reduce_us = {}
+    if size > 1:
+        sizes = {"policy": sum(p.numel() for p in learner.policy.parameters())}
+        rl = getattr(learner.reward_learner, "inner", learner.reward_learner)
+        if rl is not None:
+            sizes["discriminator"] = sum(p.numel() for g in rl.optimizer.param_groups for p in g["params"])
+        for name, n in sizes.items():
+            flat = torch.zeros(n + 5)
+            t = []
+            for _ in range(200):
+                t0 = time.perf_counter()
+                group.all_reduce_sum(flat)
+                t.append(time.perf_counter() - t0)
+            reduce_us[name] = {"params": n, "us": 1e6 * float(np.median(t))}
+    if rank == 0:
+        out.put({"seconds": times, "batch_steps": steps, "allreduce": reduce_us})
+
+
+def measure(config: str, size: int, repeats: int) -> dict[str, Any]:
+    """Spawn ``size`` members; member 0's timings."""
+    from distirl.actors.learner_worker import free_port
+
+    ctx = mp.get_context("spawn")
+    out = ctx.Queue()
+    address = f"127.0.0.1:{free_port('127.0.0.1')}"
+    procs = [ctx.Process(target=member, args=(config, r, size, address, repeats, out)) for r in range(size)]
+    for p in procs:
+        p.start()
+    result = out.get(timeout=3600)
+    for p in procs:
+        p.join(timeout=60)
+        if p.exitcode != 0:
+            raise RuntimeError(f"learner {procs.index(p)} of {size} exited with {p.exitcode}")
+    median = statistics.median(result["seconds"])
+    return {"learners": size, "s_per_update": round(median, 3), "batch_steps": result["batch_steps"],
+            "update_steps_per_s": round(result["batch_steps"] / median, 1),
+            "all_s": [round(x, 3) for x in result["seconds"]], "allreduce": result["allreduce"]}
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", action="append", required=True, help="a training config (repeatable)")
+    ap.add_argument("--repeats", type=int, default=5, help="timed updates per measurement")
+    args = ap.parse_args(argv)
+    report: dict[str, Any] = {"cpu": cpu_info()["model"], "repeats": args.repeats, "configs": {}}
+    for config in args.config:
+        one, two = measure(config, 1, args.repeats), measure(config, 2, args.repeats)
+        report["configs"][config] = {"n1": one, "n2": two,
+                                     "speedup": round(one["s_per_update"] / two["s_per_update"], 2)}
+        print(json.dumps({config: report["configs"][config]}), flush=True)
+    print(json.dumps(report))
+    return report
+
+
+if __name__ == "__main__":
+    main()
