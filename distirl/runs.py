@@ -6,6 +6,7 @@ import csv
 import functools
 import json
 import math
+import os
 import subprocess
 import time
 from collections.abc import Mapping, Sequence
@@ -67,13 +68,21 @@ class RunFolder:
 
     @classmethod
     def create(cls, out: str | Path, name: str, job: str, **kwargs: Any) -> RunFolder:
-        """A new folder ``out/name`` (``out/<job>-<timestamp>`` when name is empty)."""
+        """A new folder ``out/name`` (``out/<job>-<timestamp>`` when name is empty); when that one holds a run, or
+        another run claims it at the same moment, ``name-<time>`` (then ``name-<time>-2``, ...). A folder is claimed
+        by creating its ``metrics.csv`` exclusively, so two runs started together never share one."""
         if not name:
             name = f"{job}-{time.strftime('%Y%m%d-%H%M%S')}"
-        path = Path(out) / name
-        if (path / "metrics.csv").exists():
-            path = Path(out) / f"{name}-{time.strftime('%H%M%S')}"
-        return cls(path, **kwargs)
+        stamp = time.strftime("%H%M%S")
+        for attempt in range(1000):
+            path = Path(out) / (name if attempt == 0 else f"{name}-{stamp}" + (f"-{attempt}" if attempt > 1 else ""))
+            path.mkdir(parents=True, exist_ok=True)
+            try:
+                os.close(os.open(path / "metrics.csv", os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            except FileExistsError:
+                continue
+            return cls(path, **kwargs)
+        raise RuntimeError(f"no free run folder for {name!r} under {out}")
 
     def _read_rows(self) -> list[dict[str, Any]]:
         if not self.metrics_path.exists():

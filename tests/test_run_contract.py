@@ -59,3 +59,25 @@ def test_workers_sets_the_mpc_jobs_rollout_workers():
     _, planners = resolve_config(REPO_ROOT / "configs" / "mpc_pendulum.yaml", ["actors.num_planners=2"])
     with pytest.raises(ConfigError, match="--workers 2"):
         with_workers(planners, 2)
+
+
+def test_runs_started_together_with_one_name_get_folders_of_their_own(tmp_path):
+    import threading
+
+    from distirl.runs import RunFolder
+
+    barrier, paths = threading.Barrier(8), []
+
+    def start() -> None:
+        barrier.wait()
+        paths.append(RunFolder.create(tmp_path, "same", "ppo", tensorboard=False).path)
+
+    threads = [threading.Thread(target=start) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    assert len(paths) == 8 and len(set(paths)) == 8 and tmp_path / "same" in paths
+    folder = RunFolder(paths[0], tensorboard=False)
+    folder.log(10, {"x": 1.0})
+    assert RunFolder(paths[0], tensorboard=False).rows == [{"step": 10, "x": 1.0}]
