@@ -5,7 +5,9 @@ every member), keeps its shard (every N-th fragment, as the sharded workers deli
 what a LearnerWorker's ``step`` does: pack its shard, all-gather every member's, unpack, admit, update (each member
 computing its share of every minibatch, the gradients summed over gloo). The figure is env steps of updates per
 second (batch / seconds per update), median over ``--repeats`` timed updates after one warm-up; N = 1 and N = 2
-run back to back. Also timed: one all-reduce of the policy's and the discriminator's parameter count (median of 200).
+run back to back, after one learner with torch's per-tensor Adam loop (the update as it was before the fused kernel,
+the baseline of the fused-Adam speed-up). Also timed: one all-reduce of the policy's and the discriminator's
+parameter count (median of 200).
 
     python -m bench.learners --config configs/gail_hopper.yaml --config configs/bench_gail_hopper_cluster.yaml
 """
@@ -36,12 +38,17 @@ def _learner_kwargs(config: str) -> tuple[Any, dict[str, Any], dict[str, Any]]:
     return cfg, learner_kwargs, sampler_kwargs[0]
 
 
-def member(config: str, rank: int, size: int, address: str, repeats: int, out: Any) -> None:
-    """One learner process: sample, shard, then warm-up + ``repeats`` timed gather-and-update steps."""
+def member(config: str, rank: int, size: int, address: str, repeats: int, out: Any, plain_adam: bool = False) -> None:
+    """One learner process: sample, shard, then warm-up + ``repeats`` timed gather-and-update steps
+    (``plain_adam``: torch's per-tensor Adam loop instead of the fused kernel, the baseline)."""
     import numpy as np
     import torch
 
+    from distirl.nets import optim
     from distirl.nets.collective import GlooGroup, Solo
+
+    if plain_adam:
+        optim._kernel = lambda: {"fused": None, "foreach": False}
     from distirl.rl.offpolicy import make_learner
     from distirl.rl.rollout import Sampler
     from distirl.transport.channel import pack_fragments, unpack_fragments
@@ -87,14 +94,14 @@ def member(config: str, rank: int, size: int, address: str, repeats: int, out: A
         out.put({"seconds": times, "batch_steps": steps, "allreduce": reduce_us})
 
 
-def measure(config: str, size: int, repeats: int) -> dict[str, Any]:
+def measure(config: str, size: int, repeats: int, plain_adam: bool = False) -> dict[str, Any]:
     """Spawn ``size`` members; member 0's timings."""
     from distirl.actors.learner_worker import free_port
 
     ctx = mp.get_context("spawn")
     out = ctx.Queue()
     address = f"127.0.0.1:{free_port('127.0.0.1')}"
-    procs = [ctx.Process(target=member, args=(config, r, size, address, repeats, out)) for r in range(size)]
+    procs = [ctx.Process(target=member, args=(config, r, size, address, repeats, out, plain_adam)) for r in range(size)]
     for p in procs:
         p.start()
     result = out.get(timeout=3600)
@@ -103,7 +110,8 @@ def measure(config: str, size: int, repeats: int) -> dict[str, Any]:
         if p.exitcode != 0:
             raise RuntimeError(f"learner {procs.index(p)} of {size} exited with {p.exitcode}")
     median = statistics.median(result["seconds"])
-    return {"learners": size, "s_per_update": round(median, 3), "batch_steps": result["batch_steps"],
+    return {"learners": size, "plain_adam": plain_adam, "s_per_update": round(median, 3),
+            "batch_steps": result["batch_steps"],
             "update_steps_per_s": round(result["batch_steps"] / median, 1),
             "all_s": [round(x, 3) for x in result["seconds"]], "allreduce": result["allreduce"]}
 
@@ -115,8 +123,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = ap.parse_args(argv)
     report: dict[str, Any] = {"cpu": cpu_info()["model"], "repeats": args.repeats, "configs": {}}
     for config in args.config:
+        plain = measure(config, 1, args.repeats, plain_adam=True)
         one, two = measure(config, 1, args.repeats), measure(config, 2, args.repeats)
-        report["configs"][config] = {"n1": one, "n2": two,
+        report["configs"][config] = {"n1_plain_adam": plain, "n1": one, "n2": two,
+                                     "fused_adam_speedup": round(plain["s_per_update"] / one["s_per_update"], 2),
                                      "speedup": round(one["s_per_update"] / two["s_per_update"], 2)}
         print(json.dumps({config: report["configs"][config]}), flush=True)
     print(json.dumps(report))

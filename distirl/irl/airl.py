@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from distirl.data.demos import Transitions
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
 from distirl.irl.gail import InputNormalizer, expert_statistics, mlp
+from distirl.nets.optim import adam
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ class AIRL(AdversarialRewardLearner):
         self.norm = InputNormalizer(*expert_statistics(expert), config.obs_clip)
         self.g = mlp([obs_dim, *config.hidden, 1], config.activation)
         self.h = mlp([obs_dim, *config.hidden, 1], config.activation)
-        self.optimizer = torch.optim.Adam([*self.g.parameters(), *self.h.parameters()], lr=config.lr)
+        self.optimizer = adam([*self.g.parameters(), *self.h.parameters()], lr=config.lr)
 
     def f(self, obs: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> torch.Tensor:
         """f(s, a, s') for a batch, shape (B,); ``done`` is ``terminated``."""

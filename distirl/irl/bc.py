@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from distirl.data.demos import Transitions
+from distirl.nets.optim import adam
 from distirl.nets.policy import ActorCritic
 
 
@@ -48,7 +49,7 @@ class BC:
     def __init__(self, policy: ActorCritic, config: BCConfig = BCConfig(), seed: int = 0) -> None:
         self.policy, self.config = policy, config
         params = [p for n, p in policy.named_parameters() if not n.startswith("critic") and p.requires_grad]
-        self.optimizer = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+        self.optimizer = adam(params, lr=config.lr, weight_decay=config.weight_decay)
         self.rng = np.random.default_rng(seed)
 
     def fit(self, expert: Transitions, epochs: int | None = None) -> dict[str, float]:

@@ -14,6 +14,7 @@ from distirl.irl.maxent import maxent_objective_and_svf
 from distirl.irl.problem import IRLProblem
 from distirl.irl.result import IRLResult
 from distirl.irl.tabular_demos import empirical_svf
+from distirl.nets.optim import adam
 
 
 @dataclass(frozen=True)
@@ -74,7 +75,7 @@ def train_reward_net(net: nn.Module, problem: IRLProblem, cfg: DeepMaxEntConfig)
     phi = torch.as_tensor(mdp.features, dtype=torch.float64)
     gamma = 1.0 if cfg.variant == "finite" else mdp.discount
     svf_E = empirical_svf(mdp.n_states, states, gamma)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     history = []
     for it in range(cfg.iterations):
         r = net(phi).squeeze(-1)

@@ -25,6 +25,7 @@ from torch import nn
 
 from distirl.data.demos import Transitions
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
+from distirl.nets.optim import adam
 
 
 @dataclass(frozen=True)
@@ -137,7 +138,7 @@ class GAIL(AdversarialRewardLearner):
         self.config, self.act_dim, self.discrete = config, act_dim, discrete
         self.norm = InputNormalizer(*expert_statistics(expert), config.obs_clip)
         self.net = mlp([obs_dim + act_dim, *config.hidden, 1], config.activation)
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        self.optimizer = adam(self.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
 
     def inputs(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:
         """[normalised obs, action features]."""

@@ -30,6 +30,7 @@ from distirl.irl.problem import IRLProblem
 from distirl.irl.result import IRLResult
 from distirl.irl.sampled_soft_q import TransitionBuffer, policy_entropy, soft_q_iteration
 from distirl.irl.tabular_demos import sample_trajectories
+from distirl.nets.optim import adam
 
 
 def trajectory_log_prob(log_pi: np.ndarray, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -201,7 +202,7 @@ class GuidedCostLearning:
         rng = np.random.default_rng(cfg.seed)
         phi = torch.as_tensor(mdp.features, dtype=torch.float64)
         net = init_reward(mdp.n_features, cfg)
-        opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        opt = adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         buffer = TransitionBuffer(n_states=S, n_actions=A, capacity=cfg.buffer_size)
         buffer.add(demos.states, demos.actions)
         log_pi_D = np.log(demo_policy(demos.states, demos.actions, S, A, cfg.demo_smoothing))

@@ -32,6 +32,7 @@ from distirl.irl.gail import (
     gail_reward,
     mlp,
 )
+from distirl.nets.optim import adam
 
 
 @dataclass(frozen=True)
@@ -116,7 +117,7 @@ class VAIL(AdversarialRewardLearner):
         self.config, self.act_dim, self.discrete = config, act_dim, discrete
         self.norm = InputNormalizer(*expert_statistics(expert), config.obs_clip)
         self.net = VDB(obs_dim + act_dim, config.hidden, config.z_size)
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.lr)
+        self.optimizer = adam(self.net.parameters(), lr=config.lr)
         self.beta = float(config.beta_init)
 
     def inputs(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from distirl.hardware import native_bfloat16
+from distirl.nets.optim import adam
 from distirl.planning.inference import PREDICT_DTYPES, InferenceMLP, warn_once
 
 
@@ -174,7 +175,7 @@ class DynamicsModel:
         xt = torch.from_numpy((x - self.in_norm.mean) / self.in_norm.std).float()
         yt = torch.from_numpy((d - self.out_norm.mean) / self.out_norm.std).float()
         cfg, k, n = self.config, self.config.ensemble, x.shape[0]
-        opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        opt = adam(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         # each member sees its own bootstrap resample (a plain permutation for a single model)
         boot = [np.arange(n)] if k == 1 else [self.rng.integers(0, n, n) for _ in range(k)]
         loss_sum = 0.0

@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from distirl.nets.collective import Collective, Solo, my_rows, reduce_gradients, share_mean
+from distirl.nets.optim import adam
 from distirl.nets.policy import ActorCritic
 from distirl.rl.gae import standardize_advantages
 from distirl.types import Batch
@@ -82,7 +83,7 @@ class PPO:
         self.config = config
         self.collective = collective
         actor_params = [p for n, p in policy.named_parameters() if not n.startswith("critic")]
-        self.optimizer = torch.optim.Adam(
+        self.optimizer = adam(
             [{"params": actor_params}, {"params": policy.critic.parameters(), "weight_decay": config.weight_decay}],
             lr=config.lr, eps=1e-5)
         self.rng = np.random.default_rng(seed)

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from distirl.nets.optim import adam
 from distirl.nets.policy import ActorCritic
 from distirl.rl.gae import standardize_advantages
 from distirl.types import Batch
@@ -124,7 +125,7 @@ class REINFORCE:
                 last.weight.zero_()
                 last.bias.zero_()
             policy.critic.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(groups, eps=1e-5)
+        self.optimizer = adam(groups, eps=1e-5)
 
     def policy_loss(self, x: torch.Tensor, actions: torch.Tensor, advantages: torch.Tensor
                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -9,6 +9,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from distirl.nets.optim import adam
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import SquashedGaussianActor, TwinQ
 
@@ -92,9 +93,9 @@ class SAC:
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.tensor(float(torch.log(torch.tensor(config.init_alpha))), requires_grad=True)
         self.target_entropy = -float(actor.act_dim) if config.target_entropy is None else config.target_entropy
-        self.actor_opt = torch.optim.Adam(actor.parameters(), lr=config.lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.lr)
+        self.actor_opt = adam(actor.parameters(), lr=config.lr)
+        self.critic_opt = adam(self.critic.parameters(), lr=config.lr)
+        self.alpha_opt = adam([self.log_alpha], lr=config.lr)
 
     @property
     def alpha(self) -> torch.Tensor:

@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from distirl.nets.collective import Collective, Solo, my_rows, reduce_gradients, reduce_scalars, share_mean
+from distirl.nets.optim import adam
 from distirl.nets.policy import ActorCritic
 from distirl.rl.gae import standardize_advantages
 from distirl.types import Batch
@@ -216,7 +217,7 @@ class TRPO:
             self.optimizer: torch.optim.Optimizer = torch.optim.LBFGS(
                 policy.critic.parameters(), lr=1.0, max_iter=config.vf_iters, line_search_fn="strong_wolfe")
         else:
-            self.optimizer = torch.optim.Adam(policy.critic.parameters(), lr=config.vf_lr)
+            self.optimizer = adam(policy.critic.parameters(), lr=config.vf_lr)
         self.rng = np.random.default_rng(seed)
 
     def update(self, batch: Batch) -> dict[str, float]:
