@@ -5,9 +5,9 @@ every member), keeps its shard (every N-th fragment, as the sharded workers deli
 what a LearnerWorker's ``step`` does: pack its shard, all-gather every member's, unpack, admit, update (each member
 computing its share of every minibatch, the gradients summed over gloo). The figure is env steps of updates per
 second (batch / seconds per update), median over ``--repeats`` timed updates after one warm-up; N = 1 and N = 2
-run back to back, after one learner with torch's per-tensor Adam loop (the update as it was before the fused kernel,
-the baseline of the fused-Adam speed-up). Also timed: one all-reduce of the policy's and the discriminator's
-parameter count (median of 200).
+run back to back. Then, in one process, updates of a learner with torch's per-tensor Adam loop (the update before
+the fused kernel) interleaved with one on this machine's kernel. Also timed: one all-reduce of the policy's and the
+discriminator's parameter count (median of 200).
 
     python -m bench.learners --config configs/gail_hopper.yaml --config configs/bench_gail_hopper_cluster.yaml
 """
@@ -38,29 +38,40 @@ def _learner_kwargs(config: str) -> tuple[Any, dict[str, Any], dict[str, Any]]:
     return cfg, learner_kwargs, sampler_kwargs[0]
 
 
-def member(config: str, rank: int, size: int, address: str, repeats: int, out: Any, plain_adam: bool = False) -> None:
-    """One learner process: sample, shard, then warm-up + ``repeats`` timed gather-and-update steps
-    (``plain_adam``: torch's per-tensor Adam loop instead of the fused kernel, the baseline)."""
-    import numpy as np
-    import torch
-
-    from distirl.nets import optim
-    from distirl.nets.collective import GlooGroup, Solo
-
-    if plain_adam:
-        optim._kernel = lambda: {"fused": None, "foreach": False}
-    from distirl.rl.offpolicy import make_learner
+def _fixed_batch(cfg: Any, sampler_kwargs: dict[str, Any]) -> tuple[list, int]:
+    """The config's global batch of fragments, sampled once; its env steps."""
     from distirl.rl.rollout import Sampler
-    from distirl.transport.channel import pack_fragments, unpack_fragments
 
-    torch.set_num_threads(1)
-    cfg, learner_kwargs, sampler_kwargs = _learner_kwargs(config)
     sampler = Sampler(**sampler_kwargs)
     batch, steps = [], 0
     while steps < cfg.learner.train_batch_size:
         batch.append(sampler.sample())
         steps += batch[-1].num_steps
     sampler.close()
+    return batch, steps
+
+
+def _admit_and_update(learner: Any, fragments: list) -> float:
+    """Seconds of one update on ``fragments`` (stamped with the learner's version, so none is stale)."""
+    t0 = time.perf_counter()
+    for f in fragments:
+        learner.add(dataclasses.replace(f, policy_version=learner.version))
+    learner.update()
+    return time.perf_counter() - t0
+
+
+def member(config: str, rank: int, size: int, address: str, repeats: int, out: Any) -> None:
+    """One learner process: sample, shard, then warm-up + ``repeats`` timed gather-and-update steps."""
+    import numpy as np
+    import torch
+
+    from distirl.nets.collective import GlooGroup, Solo
+    from distirl.rl.offpolicy import make_learner
+    from distirl.transport.channel import pack_fragments, unpack_fragments
+
+    torch.set_num_threads(1)
+    cfg, learner_kwargs, sampler_kwargs = _learner_kwargs(config)
+    batch, steps = _fixed_batch(cfg, sampler_kwargs)
     shard = batch[rank::size]
     learner = make_learner(**learner_kwargs)
     group = GlooGroup(address, rank, size, timeout_s=600) if size > 1 else Solo()
@@ -94,14 +105,14 @@ def member(config: str, rank: int, size: int, address: str, repeats: int, out: A
         out.put({"seconds": times, "batch_steps": steps, "allreduce": reduce_us})
 
 
-def measure(config: str, size: int, repeats: int, plain_adam: bool = False) -> dict[str, Any]:
+def measure(config: str, size: int, repeats: int) -> dict[str, Any]:
     """Spawn ``size`` members; member 0's timings."""
     from distirl.actors.learner_worker import free_port
 
     ctx = mp.get_context("spawn")
     out = ctx.Queue()
     address = f"127.0.0.1:{free_port('127.0.0.1')}"
-    procs = [ctx.Process(target=member, args=(config, r, size, address, repeats, out, plain_adam)) for r in range(size)]
+    procs = [ctx.Process(target=member, args=(config, r, size, address, repeats, out)) for r in range(size)]
     for p in procs:
         p.start()
     result = out.get(timeout=3600)
@@ -110,10 +121,39 @@ def measure(config: str, size: int, repeats: int, plain_adam: bool = False) -> d
         if p.exitcode != 0:
             raise RuntimeError(f"learner {procs.index(p)} of {size} exited with {p.exitcode}")
     median = statistics.median(result["seconds"])
-    return {"learners": size, "plain_adam": plain_adam, "s_per_update": round(median, 3),
+    return {"learners": size, "s_per_update": round(median, 3),
             "batch_steps": result["batch_steps"],
             "update_steps_per_s": round(result["batch_steps"] / median, 1),
             "all_s": [round(x, 3) for x in result["seconds"]], "allreduce": result["allreduce"]}
+
+
+def adam_kernels(config: str, repeats: int) -> dict[str, Any]:
+    """One learner with torch's per-tensor Adam loop against one with this machine's kernel (fused where it runs),
+    updates interleaved in this process on one fixed batch; medians of ``repeats`` after a warm-up each."""
+    import torch
+
+    from distirl.nets import optim
+    from distirl.rl.offpolicy import make_learner
+
+    torch.set_num_threads(1)
+    cfg, learner_kwargs, sampler_kwargs = _learner_kwargs(config)
+    batch, _ = _fixed_batch(cfg, sampler_kwargs)
+    chosen = make_learner(**learner_kwargs)
+    kernel = optim._kernel
+    optim._kernel = lambda: {"fused": None, "foreach": False}
+    try:
+        plain = make_learner(**learner_kwargs)
+    finally:
+        optim._kernel = kernel
+    times: dict[str, list[float]] = {"plain": [], "chosen": []}
+    for i in range(repeats + 1):
+        for name, learner in (("plain", plain), ("chosen", chosen)):
+            t = _admit_and_update(learner, batch)
+            if i > 0:
+                times[name].append(t)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {"kernel": "fused" if optim.fused_adam_works() else "foreach", "plain_s": round(med["plain"], 3),
+            "chosen_s": round(med["chosen"], 3), "speedup": round(med["plain"] / med["chosen"], 2)}
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -123,11 +163,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = ap.parse_args(argv)
     report: dict[str, Any] = {"cpu": cpu_info()["model"], "repeats": args.repeats, "configs": {}}
     for config in args.config:
-        plain = measure(config, 1, args.repeats, plain_adam=True)
         one, two = measure(config, 1, args.repeats), measure(config, 2, args.repeats)
-        report["configs"][config] = {"n1_plain_adam": plain, "n1": one, "n2": two,
-                                     "fused_adam_speedup": round(plain["s_per_update"] / one["s_per_update"], 2),
-                                     "speedup": round(one["s_per_update"] / two["s_per_update"], 2)}
+        report["configs"][config] = {"n1": one, "n2": two,
+                                     "speedup": round(one["s_per_update"] / two["s_per_update"], 2),
+                                     "adam": adam_kernels(config, args.repeats)}
         print(json.dumps({config: report["configs"][config]}), flush=True)
     print(json.dumps(report))
     return report
