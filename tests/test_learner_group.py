@@ -155,6 +155,47 @@ def test_fragments_survive_the_gather_buffer_and_a_cut_one_is_refused():
         unpack_fragments(buf[:-3])
 
 
+def test_a_member_lost_mid_update_leaves_the_survivor_as_it_was_before_the_step():
+    """Member 1 fails after two gradient steps of an update; member 0's next collective times out and
+    group_step rolls it back to the state from before the step (both had taken two optimiser steps)."""
+    from distirl.actors.learner_worker import group_step
+
+    learner_kwargs, fragments = _setup("ppo")
+    learners = [make_learner(**learner_kwargs) for _ in range(2)]
+    before = _state(learners[0])["policy"]
+    address = f"127.0.0.1:{free_port('127.0.0.1')}"
+    errors: dict[int, BaseException] = {}
+
+    def member(r: int) -> None:
+        group = GlooGroup(address, r, 2, timeout_s=3)
+        learners[r].join(group)
+        if r == 1:
+            calls = {"n": 0}
+            real = group.all_reduce_sum
+
+            def dies_on_the_fourth(flat: torch.Tensor) -> None:
+                calls["n"] += 1
+                if calls["n"] == 4:     # 1 for the gather's sizes, then 2 gradient steps, then lost
+                    raise RuntimeError("member 1 is lost")
+                real(flat)
+
+            group.all_reduce_sum = dies_on_the_fourth
+        try:
+            group_step(learners[r], group, fragments[r::2], max_bytes=1 << 30)
+        except RuntimeError as exc:
+            errors[r] = exc
+
+    threads = [threading.Thread(target=member, args=(r,)) for r in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert set(errors) == {0, 1}, errors                           # the survivor's collective failed too
+    for learner in learners:
+        np.testing.assert_array_equal(_state(learner)["policy"], before)
+        assert learner.version == 0 and learner.pending_steps == 0
+
+
 @pytest.mark.ray
 def test_a_two_learner_group_on_ray_trains_in_step_and_survives_losing_a_member(ray_session):
     from distirl.actors.runner import make_backend

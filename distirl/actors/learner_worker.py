@@ -39,6 +39,28 @@ def free_port(host: str) -> int:
         return int(s.getsockname()[1])
 
 
+def group_step(learner: Any, group: GlooGroup | Solo, mine: list[Fragment], max_bytes: int) -> dict[str, Any] | None:
+    """Gather every member's admitted fragments (``mine`` is this one's), admit them in rank order under the
+    staleness rule and update when a batch is ready (the same decision on every member); None when it is not. A
+    collective that fails (a member lost) restores the state from before the step, drops the step's fragments and
+    raises, so the survivors stay identical."""
+    before = learner.state() if group.world_size > 1 else None
+    try:
+        if group.world_size > 1:
+            parts = group.all_gather_bytes(pack_fragments(mine))
+            fragments = [f for part in parts for f in unpack_fragments(part, max_bytes)]
+        else:
+            fragments = mine
+        for fragment in fragments:
+            learner.add(fragment)
+        return learner.update() if learner.ready() else None
+    except RuntimeError:
+        if before is not None:
+            learner.load_state(before)
+            learner.pending, learner.pending_steps = [], 0
+        raise
+
+
 @ray.remote
 class LearnerWorker:
     """One learner: a PULL socket (Curve, a message limit derived from the fragment), the admission gate, the
@@ -110,28 +132,12 @@ class LearnerWorker:
         return self.inbox_steps, self.learner.pending_steps
 
     def step(self) -> dict[str, Any] | None:
-        """Gather every member's inbox, admit it under the staleness rule and update when a batch is ready (the
-        same decision on every member); None when it is not. A collective that fails (a member lost) restores the
-        state from before the step and raises."""
+        """:func:`group_step` on this member's inbox (which it empties)."""
         t0 = time.perf_counter()
         mine, self.inbox, self.inbox_steps = self.inbox, [], 0
-        before = self.learner.state() if self.group.world_size > 1 else None
-        try:
-            if self.group.world_size > 1:
-                parts = self.group.all_gather_bytes(pack_fragments(mine))
-                fragments = [f for part in parts for f in unpack_fragments(part, self.max_bytes)]
-            else:
-                fragments = mine
-            for fragment in fragments:
-                self.learner.add(fragment)
-            if not self.learner.ready():
-                return None
-            metrics = self.learner.update()
-        except RuntimeError:
-            if before is not None:
-                self.learner.load_state(before)
-                self.learner.pending, self.learner.pending_steps = [], 0
-            raise
+        metrics = group_step(self.learner, self.group, mine, self.max_bytes)
+        if metrics is None:
+            return None
         self.update_s += time.perf_counter() - t0
         metrics.update(self.counters(), update_s=time.perf_counter() - t0)
         return metrics
