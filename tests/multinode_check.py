@@ -1,4 +1,5 @@
-"""Run by tests/test_multinode.py in a fresh process: a 2-node ray.cluster_utils.Cluster on loopback."""
+"""Run by tests/test_multinode.py in a fresh process: a 2-node ray.cluster_utils.Cluster on loopback, one learner,
+then a group of two."""
 import json
 import os
 import sys
@@ -26,10 +27,24 @@ try:
             versions.append(backend.train_step()["policy_version"])
             backend.broadcast()
         nodes = len([n for n in ray.nodes() if n["Alive"]])
-        print(json.dumps({"endpoint": backend.endpoint.address, "versions": versions, "nodes": nodes,
-                          "multi_node": backend.multi_node}))
+        result = {"endpoint": backend.endpoint.address, "versions": versions, "nodes": nodes,
+                  "multi_node": backend.multi_node}
     finally:
         backend.close()
+    # a learner group of two across the nodes: gloo binds the nodes' addresses
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "learner.num_learners=2"])
+    backend = make_backend(cfg, num_workers=2, serial=False, address=None)
+    try:
+        group_versions = []
+        for _ in range(2):
+            group_versions.append(backend.train_step()["policy_version"])
+            backend.broadcast()
+        weights = [ray.get(m.get_weights.remote())[1] for m in backend.learners.members]
+        result.update(group_versions=group_versions,
+                      group_identical=all((weights[0][k] == weights[1][k]).all() for k in weights[0]))
+    finally:
+        backend.close()
+    print(json.dumps(result))
 finally:
     ray.shutdown()
     cluster.shutdown()

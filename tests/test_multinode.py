@@ -17,3 +17,4 @@ def test_two_node_cluster_trains():
     assert result["versions"] == [1, 2, 3]
     # several nodes: the learner binds the node address Ray uses (here loopback), on a real port
     assert result["endpoint"].startswith("tcp://127.0.0.1:")
+    assert result["group_versions"] == [1, 2] and result["group_identical"]     # two learners across the nodes
