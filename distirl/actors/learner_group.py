@@ -111,8 +111,8 @@ class LearnerGroup:
                 self._pending = held[0][1]
                 if sum(h for h, _ in held) + self._pending >= self.batch:
                     metrics = self._all("step")
-                    self._pending = 0 if metrics[0] is not None else self._pending
-                    if metrics[0] is not None:
+                    if metrics[0] is not None:      # the same decision on every member
+                        self._pending = 0
                         return self._merge(metrics[0], metrics)
                 if time.monotonic() >= deadline:
                     return None

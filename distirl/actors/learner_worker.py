@@ -57,7 +57,7 @@ def group_step(learner: Any, group: GlooGroup | Solo, mine: list[Fragment], max_
     except RuntimeError:
         if before is not None:
             learner.load_state(before)
-            learner.pending, learner.pending_steps = [], 0
+            learner.discard_pending()
         raise
 
 
@@ -78,6 +78,7 @@ class LearnerWorker:
         self.group: GlooGroup | Solo = Solo()
         self.inbox: list[Fragment] = []
         self.inbox_steps = 0
+        self.waited = 0.0           # seconds collecting since the last update
         self.wait_s = 0.0
         self.update_s = 0.0
 
@@ -128,6 +129,7 @@ class LearnerWorker:
             if left_ms == 0:
                 break
             self._take(min(left_ms, 200))
+        self.waited += time.perf_counter() - t0
         self.wait_s += time.perf_counter() - t0
         return self.inbox_steps, self.learner.pending_steps
 
@@ -139,7 +141,8 @@ class LearnerWorker:
         if metrics is None:
             return None
         self.update_s += time.perf_counter() - t0
-        metrics.update(self.counters(), update_s=time.perf_counter() - t0)
+        metrics.update(self.counters(), update_s=time.perf_counter() - t0, wait_s=self.waited)
+        self.waited = 0.0
         return metrics
 
     def drain(self, timeout_ms: int = 100) -> int:

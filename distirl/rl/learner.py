@@ -223,17 +223,18 @@ class Learner:
 
     def join(self, collective: Collective) -> None:
         """Update data-parallel in ``collective`` (a learner group whose members all hold this state and are given
-        the same fragments in the same order): each computes its share of every minibatch; PPO, TRPO and
-        adversarial reward learners only."""
-        if collective.world_size > 1 and not isinstance(self.algorithm, (PPO, TRPO)):
-            raise ValueError(f"learner.num_learners > 1 needs learner.algorithm ppo or trpo, "
-                             f"not {self.config.algorithm}")
+        the same fragments in the same order): each computes its share of every minibatch. ``learner.num_learners``
+        allows PPO and TRPO only (:class:`LearnerConfig`); a reward learner must be able to join too."""
         join_reward = getattr(self.reward_learner, "join", None)
         if collective.world_size > 1 and self.reward_learner is not None and join_reward is None:
             raise ValueError(f"{type(self.reward_learner).__name__} cannot train in a learner group")
         self.algorithm.collective = collective
         if join_reward is not None:
             join_reward(collective)
+
+    def discard_pending(self) -> None:
+        """Drop the admitted fragments not yet trained on (a learner group's failed step)."""
+        self.pending, self.pending_steps = [], 0
 
     def ready(self) -> bool:
         """Enough admitted steps for one update."""
