@@ -207,6 +207,9 @@ class FakeDiscriminator(AdversarialRewardLearner):
     def load_network_state(self, state):
         self.steps = state["steps"]
 
+    def to(self, device):
+        pass
+
 
 def test_minibatches_cover_the_policy_batch_once_with_equal_expert_draws():
     pairs = list(minibatches(10, 3, 4, np.random.default_rng(0)))

@@ -10,6 +10,7 @@ from typing import Any
 import ray
 
 from distirl.config import ConfigError
+from distirl.nets.device import check_device_name, wants_gpu
 
 log = logging.getLogger(__name__)
 
@@ -120,6 +121,27 @@ def pinned(bundle_index: int) -> Any:
 
     return PlacementGroupSchedulingStrategy(placement_group=get_current_placement_group(),
                                             placement_group_bundle_index=bundle_index)
+
+
+def learner_gpus(device: str, num_learners: int, *, in_trial: bool) -> int:
+    """GPUs each learner actor asks Ray for under ``learner.device``: 1 for ``cuda``; for ``auto``, 1 when the
+    cluster has a GPU for every learner, else 0 (the CPU). A sweep trial's bundles hold CPUs only, so there ``auto``
+    is the CPU and ``cuda`` a ConfigError; so is ``cuda`` on a cluster without enough GPUs."""
+    check_device_name(device)
+    if device == "cpu":
+        return 0
+    if in_trial:
+        if wants_gpu(device):
+            raise ConfigError(f"learner.device: {device} in a sweep trial: trials reserve CPUs only; "
+                              "use learner.device: cpu or auto in sweeps")
+        return 0
+    have = float(ray.cluster_resources().get("GPU", 0.0))
+    if have >= num_learners:
+        return 1
+    if wants_gpu(device):
+        raise ConfigError(f"learner.device: {device} asks for one GPU for each of {num_learners} learner(s), but "
+                          f"the Ray cluster has {have:g} GPUs (learner.device: auto falls back to the CPU)")
+    return 0
 
 
 def describe_request(cpus: list[float]) -> str:

@@ -2,6 +2,7 @@
 (:mod:`distirl.actors.learner_group`; placed by :mod:`distirl.actors.cluster`)."""
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -10,7 +11,8 @@ from typing import Any
 import ray
 from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError, RayTaskError
 
-from distirl.actors.cluster import describe_request, ensure_ray, fit_bundle, pinned, trial_bundle_cpus, wait_placed
+from distirl.actors.cluster import (describe_request, ensure_ray, fit_bundle, learner_gpus, pinned, trial_bundle_cpus,
+                                    wait_placed)
 from distirl.actors.evaluation_worker import EvaluationWorker
 from distirl.actors.learner_group import LearnerGroup
 from distirl.actors.rollout_worker import RolloutWorker
@@ -47,9 +49,14 @@ class RayBackend:
             cpus = [fit_bundle(learner_cpus if i < size else worker_cpus, b) for i, b in enumerate(bundles[1:])]
             where = [{"scheduling_strategy": pinned(i + 1)} for i in range(size + n)]
         asked = describe_request(cpus)
+        learner_cfg = learner_kwargs["learner"]
+        gpus = learner_gpus(learner_cfg.device, size, in_trial=bundles is not None)
+        # inside its actor a learner sees only the GPU Ray gave it (cuda:0), or none
+        learner_kwargs = learner_kwargs | {"learner": dataclasses.replace(learner_cfg,
+                                                                          device="cuda" if gpus else "cpu")}
         self.learners = LearnerGroup(
             size=size, learner_kwargs=learner_kwargs, transport=transport, multi_node=self.multi_node, spec=spec,
-            options=[dict(num_cpus=cpus[r], **where[r]) for r in range(size)], asked=asked,
+            options=[dict(num_cpus=cpus[r], num_gpus=gpus, **where[r]) for r in range(size)], asked=asked,
             max_restarts=learner_max_restarts, collective_timeout_s=collective_timeout_s)
         self.workers: list[Any] = []
         try:

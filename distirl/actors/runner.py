@@ -15,6 +15,7 @@ from distirl.config import ConfigError, RunConfig
 from distirl.envs.make import EnvConfig, spaces_of
 from distirl.lifecycle import Interrupted, previous_path, raise_on_signals, write_atomic
 from distirl.nets.checkpoint import load_checkpoint
+from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
 from distirl.rl.admission import FragmentSpec
 from distirl.rl.learner import EvalConfig, LearnerConfig
@@ -154,6 +155,10 @@ def make_backend(cfg: RLJobConfig, *, num_workers: int, serial: bool, address: s
             raise ConfigError(f"learner.num_learners: {cfg.learner.num_learners} needs Ray; a serial run has one "
                               "learner (drop --serial or set learner.num_learners: 1)")
 
+        try:
+            resolve_device(cfg.learner.device)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
         return SerialBackend(learner_kwargs=learner_kwargs, sampler_kwargs=sampler_kwargs, spec=spec,
                              transport=cfg.transport, stall_timeout_s=w.stall_timeout_s)
     from distirl.actors.ray_backend import RayBackend

@@ -84,6 +84,10 @@ class AbsorbingRewardLearner:
         """Train the inner discriminator data-parallel in ``collective``."""
         self.inner.join(collective)
 
+    def to(self, device: Any) -> None:
+        """Move the inner discriminator to ``device``."""
+        self.inner.to(device)
+
     def update(self, batch: Transitions, log_prob: Any = None) -> dict[str, float]:
         """Train on a policy batch of env transitions (augmented here)."""
         return self.inner.update(with_absorbing(batch), self._augmented_log_prob(log_prob))

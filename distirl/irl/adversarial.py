@@ -139,6 +139,10 @@ class AdversarialRewardLearner(ABC):
     def load_network_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`network_state`."""
 
+    @abstractmethod
+    def to(self, device: torch.device) -> None:
+        """Move the networks and the input statistics to ``device`` (``learner.device``)."""
+
     def join(self, collective: Collective) -> None:
         """Train data-parallel in ``collective`` from now on (every member must hold the same state)."""
         self.collective = collective

@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from distirl.data.demos import Transitions
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
 from distirl.irl.gail import InputNormalizer, expert_statistics, mlp
+from distirl.nets.device import to_numpy
 from distirl.nets.optim import adam
 
 
@@ -91,10 +92,16 @@ class AIRL(AdversarialRewardLearner):
         self.h = mlp([obs_dim, *config.hidden, 1], config.activation)
         self.optimizer = adam([*self.g.parameters(), *self.h.parameters()], lr=config.lr)
 
+    def to(self, device: torch.device) -> None:
+        """Move g, h and the input statistics to ``device``."""
+        self.g.to(device)
+        self.h.to(device)
+        self.norm.to(device)
+
     def f(self, obs: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> torch.Tensor:
         """f(s, a, s') for a batch, shape (B,); ``done`` is ``terminated``."""
         x, xn = self.norm(obs), self.norm(next_obs)
-        d = torch.as_tensor(np.asarray(done, np.float32))
+        d = torch.as_tensor(np.asarray(done, np.float32), device=self.norm.device)
         return shaped_reward(self.g(x).squeeze(-1), self.h(x).squeeze(-1), self.h(xn).squeeze(-1), d,
                              self.config.gamma)
 
@@ -107,13 +114,14 @@ class AIRL(AdversarialRewardLearner):
             r = F.softplus(self.f(obs, next_obs, done))
         else:
             r = self.f(obs, next_obs, done)
-        return r.numpy().astype(np.float32)
+        return to_numpy(r).astype(np.float32)
 
     def logits(self, t: Transitions) -> torch.Tensor:
         """Logit of D(s, a, s') = f - log pi(a|s) for transitions with ``log_probs``, shape (B,)."""
         if t.log_probs is None:
             raise ValueError("AIRL needs the policy's log-probabilities of both batches (field 'log_probs')")
-        return airl_logits(self.f(t.obs, t.next_obs, t.done), torch.as_tensor(t.log_probs, dtype=torch.float32))
+        log_pi = torch.as_tensor(t.log_probs, dtype=torch.float32, device=self.norm.device)
+        return airl_logits(self.f(t.obs, t.next_obs, t.done), log_pi)
 
     def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
         """One BCE step, expert label 1 and policy label 0."""

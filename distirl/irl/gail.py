@@ -25,6 +25,7 @@ from torch import nn
 
 from distirl.data.demos import Transitions
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
+from distirl.nets.device import to_numpy
 from distirl.nets.optim import adam
 
 
@@ -109,8 +110,17 @@ class InputNormalizer:
         self.std = torch.as_tensor(np.maximum(np.asarray(std, np.float32), 1e-3))
         self.clip = clip
 
+    @property
+    def device(self) -> torch.device:
+        """Where the statistics are (the discriminator's device)."""
+        return self.mean.device
+
+    def to(self, device: torch.device) -> None:
+        """Move the statistics to ``device``."""
+        self.mean, self.std = self.mean.to(device), self.std.to(device)
+
     def __call__(self, x: np.ndarray | torch.Tensor) -> torch.Tensor:
-        x = torch.as_tensor(x, dtype=torch.float32)
+        x = torch.as_tensor(x, dtype=torch.float32, device=self.device)
         return torch.clamp((x - self.mean) / self.std, -self.clip, self.clip)
 
 
@@ -119,9 +129,10 @@ def expert_statistics(expert: Transitions) -> tuple[np.ndarray, np.ndarray]:
     return expert.obs.mean(0), expert.obs.std(0)
 
 
-def encode_actions(actions: np.ndarray, act_dim: int, discrete: bool) -> torch.Tensor:
-    """Actions as float features: one-hot for Discrete spaces."""
-    a = torch.as_tensor(actions)
+def encode_actions(actions: np.ndarray, act_dim: int, discrete: bool,
+                   device: torch.device | None = None) -> torch.Tensor:
+    """Actions as float features on ``device``: one-hot for Discrete spaces."""
+    a = torch.as_tensor(actions, device=device)
     if discrete:
         return F.one_hot(a.long(), act_dim).float()
     return a.float().reshape(len(a), act_dim)
@@ -142,7 +153,12 @@ class GAIL(AdversarialRewardLearner):
 
     def inputs(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:
         """[normalised obs, action features]."""
-        return torch.cat([self.norm(obs), encode_actions(act, self.act_dim, self.discrete)], -1)
+        return torch.cat([self.norm(obs), encode_actions(act, self.act_dim, self.discrete, self.norm.device)], -1)
+
+    def to(self, device: torch.device) -> None:
+        """Move D and the input statistics to ``device``."""
+        self.net.to(device)
+        self.norm.to(device)
 
     def logits(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:
         """Logit of D(s, a) = P(policy | s, a), shape (B,)."""
@@ -151,7 +167,7 @@ class GAIL(AdversarialRewardLearner):
     @torch.no_grad()
     def raw_reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
         """Imitation reward of each transition (larger = more expert-like), shape (B,)."""
-        return gail_reward(self.logits(obs, act), self.config.reward_form).numpy().astype(np.float32)
+        return to_numpy(gail_reward(self.logits(obs, act), self.config.reward_form)).astype(np.float32)
 
     def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
         """One BCE gradient step (plus the gradient penalty on the expert inputs when enabled)."""

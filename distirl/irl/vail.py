@@ -32,6 +32,7 @@ from distirl.irl.gail import (
     gail_reward,
     mlp,
 )
+from distirl.nets.device import to_numpy
 from distirl.nets.optim import adam
 
 
@@ -122,13 +123,18 @@ class VAIL(AdversarialRewardLearner):
 
     def inputs(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:
         """[normalised obs, action features]."""
-        return torch.cat([self.norm(obs), encode_actions(act, self.act_dim, self.discrete)], -1)
+        return torch.cat([self.norm(obs), encode_actions(act, self.act_dim, self.discrete, self.norm.device)], -1)
+
+    def to(self, device: torch.device) -> None:
+        """Move the bottleneck and the input statistics to ``device``."""
+        self.net.to(device)
+        self.norm.to(device)
 
     @torch.no_grad()
     def raw_reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
         """Imitation reward from D(mu(s, a)), shape (B,)."""
         logits, _, _ = self.net(self.inputs(obs, act), sample=False)
-        return gail_reward(logits, self.config.reward_form).numpy().astype(np.float32)
+        return to_numpy(gail_reward(logits, self.config.reward_form)).astype(np.float32)
 
     def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
         """One Lagrangian step, then the dual step on beta (from the whole minibatch's KL: the same beta on every

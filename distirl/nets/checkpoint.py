@@ -1,5 +1,6 @@
 """Checkpoint bytes that load without running code: ``torch.save`` of plain containers, tensors and numbers,
-read back with ``torch.load(weights_only=True)``. Numpy arrays travel as tagged tensors and come back as arrays."""
+read back with ``torch.load(weights_only=True)`` onto the CPU (a checkpoint of a GPU learner loads anywhere; the
+learner then moves it to its device). Numpy arrays travel as tagged tensors and come back as arrays."""
 from __future__ import annotations
 
 import io
@@ -44,7 +45,7 @@ def load_checkpoint(data: bytes, source: str = "checkpoint") -> Any:
     """The tree :func:`checkpoint_bytes` wrote; a ValueError naming ``source`` when the bytes are truncated,
     corrupt or hold anything but plain data (no code runs while loading)."""
     try:
-        return _unpack(torch.load(io.BytesIO(data), weights_only=True))
+        return _unpack(torch.load(io.BytesIO(data), map_location="cpu", weights_only=True))
     except Exception as exc:  # torch raises several types on truncated or foreign files
         raise ValueError(f"{source}: not a readable distirl checkpoint ({type(exc).__name__}: {str(exc)[:200]})") \
             from None

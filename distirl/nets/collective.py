@@ -64,10 +64,13 @@ class GlooGroup:
         self.rank, self.world_size = rank, world_size
 
     def all_reduce_sum(self, flat: torch.Tensor) -> None:
-        """One gloo all-reduce (SUM)."""
+        """One gloo all-reduce (SUM), in place."""
         opts = dist.AllreduceOptions()
         opts.reduceOp = dist.ReduceOp.SUM
-        self._pg.allreduce([flat], opts).wait()
+        staged = flat.cpu()         # a learner on a GPU sums through host memory (gloo's TCP transport)
+        self._pg.allreduce([staged], opts).wait()
+        if staged is not flat:
+            flat.copy_(staged)
 
     def all_gather_bytes(self, data: np.ndarray) -> list[np.ndarray]:
         """Sizes first, then the buffers padded to the largest."""
@@ -106,7 +109,8 @@ def reduce_gradients(params: Sequence[torch.nn.Parameter], collective: Collectiv
     if collective.world_size == 1:
         return extras
     grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
-    flat = torch.cat([g.reshape(-1) for g in grads] + [torch.tensor(extras, dtype=grads[0].dtype)])
+    scalars = torch.tensor(extras, dtype=grads[0].dtype, device=grads[0].device)
+    flat = torch.cat([g.reshape(-1) for g in grads] + [scalars])
     collective.all_reduce_sum(flat)
     offset = 0
     for p, g in zip(params, grads):

@@ -11,6 +11,8 @@ import torch
 from torch import nn
 from torch.distributions import Categorical, Normal
 
+from distirl.nets.device import module_device, to_numpy
+
 
 @dataclass(frozen=True)
 class PolicyConfig:
@@ -117,14 +119,21 @@ class ActorCritic(nn.Module):
         self.obs_rms = RunningMeanStd((self.obs_dim,))
         self._norm_cache: tuple[float, torch.Tensor, torch.Tensor] | None = None
 
+    @property
+    def device(self) -> torch.device:
+        """Where the networks are (``learner.device``; the CPU in rollout workers)."""
+        return module_device(self)
+
     def normalize(self, obs: np.ndarray | torch.Tensor) -> torch.Tensor:
-        """Observations standardised by the running statistics and clipped."""
-        x = torch.as_tensor(obs, dtype=torch.float32)
+        """Observations standardised by the running statistics and clipped, on the networks' device."""
+        device = self.device
+        x = torch.as_tensor(obs, dtype=torch.float32, device=device)
         if not self.config.normalize_obs:
             return x
-        if self._norm_cache is None or self._norm_cache[0] != self.obs_rms.count:
-            mean = torch.as_tensor(self.obs_rms.mean, dtype=torch.float32)
-            std = torch.as_tensor(np.sqrt(self.obs_rms.var + 1e-8), dtype=torch.float32)
+        cache = self._norm_cache
+        if cache is None or cache[0] != self.obs_rms.count or cache[1].device != device:
+            mean = torch.as_tensor(self.obs_rms.mean, dtype=torch.float32, device=device)
+            std = torch.as_tensor(np.sqrt(self.obs_rms.var + 1e-8), dtype=torch.float32, device=device)
             self._norm_cache = (self.obs_rms.count, mean, std)
         _, mean, std = self._norm_cache
         return torch.clamp((x - mean) / std, -self.config.obs_clip, self.config.obs_clip)
@@ -159,7 +168,7 @@ class ActorCritic(nn.Module):
             a = dist.probs.argmax(-1) if self.discrete else dist.mean
         else:
             a = dist.sample()
-        return a.numpy(), self.log_prob(dist, a).numpy(), self.value(x).numpy()
+        return to_numpy(a), to_numpy(self.log_prob(dist, a)), to_numpy(self.value(x))
 
     def get_weights(self) -> dict[str, np.ndarray]:
         """Parameters and normaliser statistics as numpy arrays (one policy version)."""

@@ -9,6 +9,7 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
+from distirl.nets.device import module_device, to_numpy
 from distirl.nets.policy import ActorCritic, PolicyConfig, load_weights
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -65,15 +66,16 @@ class SquashedGaussianActor(nn.Module):
         mu = self.mu(h)
         log_std = torch.clamp(self.log_std(h), LOG_STD_MIN, LOG_STD_MAX)
         dist = Normal(mu, log_std.exp())
-        u = mu if deterministic else mu + dist.stddev * torch.randn(mu.shape, generator=generator)
+        # the noise is drawn on the CPU (the generator's device), so a run draws the same noise on any device
+        u = mu if deterministic else mu + dist.stddev * torch.randn(mu.shape, generator=generator).to(mu.device)
         log_prob = dist.log_prob(u).sum(-1) - tanh_log_det_jacobian(u) - torch.log(self.act_scale).sum()
         return self.act_center + self.act_scale * torch.tanh(u), log_prob
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Actions, log-probabilities and (zero) values for a batch of raw observations."""
-        a, lp = self(torch.as_tensor(obs, dtype=torch.float32), deterministic)
-        return a.numpy(), lp.numpy(), np.zeros(len(a), np.float32)
+        a, lp = self(torch.as_tensor(obs, dtype=torch.float32, device=module_device(self)), deterministic)
+        return to_numpy(a), to_numpy(lp), np.zeros(len(a), np.float32)
 
     def get_weights(self) -> dict[str, np.ndarray]:
         """Parameters as numpy arrays (one policy version)."""

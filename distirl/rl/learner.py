@@ -16,6 +16,7 @@ from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, as_float32, make_env, spaces_of
 from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
 from distirl.nets.collective import Collective
+from distirl.nets.device import check_device_name, resolve_device, to_numpy
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.gae import gae
 from distirl.rl.ppo import PPO, PPOConfig
@@ -48,6 +49,10 @@ class RewardLearner(Protocol):
     def state(self) -> dict[str, Any]: ...
     def load_state(self, state: dict[str, Any]) -> None: ...
 
+    def to(self, device: torch.device) -> None:
+        """Move its networks (and any tensors it keeps) to ``device``."""
+        ...
+
 
 @dataclass(frozen=True)
 class LearnerConfig:
@@ -66,6 +71,9 @@ class LearnerConfig:
     minibatch and the gradients are all-reduced over gloo; the batch stays ``train_batch_size``."""
     collective_timeout_s: float = 60.0
     """A group collective that waits longer than this for a member fails (the member is taken as lost)."""
+    device: str = "cpu"
+    """Where the learner's networks train: ``cpu``, ``cuda`` (``cuda:N``) or ``auto`` (a GPU when the learner's
+    process has one; with Ray, when the cluster has a GPU for every learner). Rollout workers stay on the CPU."""
 
     def __post_init__(self) -> None:
         if self.train_batch_size < 1 or self.max_policy_lag < 0 or self.num_threads < 1:
@@ -75,6 +83,7 @@ class LearnerConfig:
         if self.num_learners > 1 and self.algorithm not in ("ppo", "trpo"):
             raise ValueError(f"learner.num_learners: {self.num_learners} needs learner.algorithm ppo or trpo, "
                              f"not {self.algorithm}")
+        check_device_name(self.device)
 
 
 @dataclass(frozen=True)
@@ -146,8 +155,8 @@ def fragments_to_batch(fragments: list[Fragment], policy: ActorCritic, gamma: fl
         flat_obs = f.obs.reshape(t * m, -1)
         flat_next = f.next_obs.reshape(t * m, -1)
         with torch.no_grad():
-            v = policy.value(policy.normalize(flat_obs)).numpy().reshape(t, m)
-            nv = policy.value(policy.normalize(flat_next)).numpy().reshape(t, m)
+            v = to_numpy(policy.value(policy.normalize(flat_obs))).reshape(t, m)
+            nv = to_numpy(policy.value(policy.normalize(flat_next))).reshape(t, m)
         rewards = f.rewards
         if reward_fn is not None:
             tr = reward_transitions(f)
@@ -198,6 +207,10 @@ class Learner:
         self.init_metrics = policy_init(self.policy) if policy_init is not None else {}
         self._act_bounds = None if self.policy.discrete else (act_space.low, act_space.high)
         self.reward_learner = reward_learner() if reward_learner is not None else None
+        self.device = resolve_device(learner.device)
+        self.policy.to(self.device)
+        if self.reward_learner is not None:
+            self.reward_learner.to(self.device)
         self.version = 0
         self.env_steps = 0          # steps received (admitted or dropped)
         self.trained_steps = 0
@@ -281,7 +294,8 @@ class Learner:
         """log pi(a|s) of the current policy, (B,) float32 (for reward learners that need it)."""
         with torch.no_grad():
             dist = self.policy.distribution(self.policy.normalize(obs))
-            return self.policy.log_prob(dist, torch.as_tensor(actions)).numpy().astype(np.float32)
+            lp = self.policy.log_prob(dist, torch.as_tensor(actions, device=self.device))
+            return to_numpy(lp).astype(np.float32)
 
     def train_reward_learner(self, fragments: list[Fragment]) -> dict[str, float]:
         """Train the reward learner on the fragments' transitions (actions clipped as the env saw them)."""

@@ -12,6 +12,7 @@ import torch
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, spaces_of
 from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
+from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import SquashedGaussianActor
 from distirl.rl.learner import EvalConfig, Learner, LearnerConfig, RewardLearner, evaluate_policy, reward_transitions
@@ -44,8 +45,11 @@ class OffPolicyLearner:
         torch.manual_seed(seed)
         self.env_config, self.config, self.sac_config, self.eval_config, self.seed = env, learner, sac, evaluation, seed
         obs_space, act_space = spaces_of(env)
-        self.policy = SquashedGaussianActor(obs_space, act_space, policy)
+        self.device = resolve_device(learner.device)
+        self.policy = SquashedGaussianActor(obs_space, act_space, policy).to(self.device)
         self.reward_learner = reward_learner() if reward_learner is not None else None
+        if self.reward_learner is not None:
+            self.reward_learner.to(self.device)
         # a reward learner with absorbing states keeps indicator-augmented rows (and their self-loops) in the buffer
         self.augment = getattr(self.reward_learner, "augment", None)
         self.algorithm = SAC(self.policy, sac, policy, seed=seed, absorbing=self.augment is not None)
@@ -93,7 +97,7 @@ class OffPolicyLearner:
             b["rewards"] = self.reward_learner.reward(b["obs"], b["actions"], b["next_obs"], b["terminated"] > 0.5) \
                 if self.augment is None else self.reward_learner.reward_augmented(b["obs"], b["actions"], b["next_obs"])
             b["rewards"] = np.asarray(b["rewards"], np.float32)
-        return {f: torch.from_numpy(b[f]) for f in FIELDS}
+        return {f: torch.from_numpy(b[f]).to(self.device) for f in FIELDS}
 
     def train_reward_learner(self) -> dict[str, float]:
         """One schedule of the reward learner on a uniform replay sample of ``learner.train_batch_size`` rows

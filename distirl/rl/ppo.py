@@ -91,12 +91,9 @@ class PPO:
     def update(self, batch: Batch) -> dict[str, float]:
         """Minibatch epochs of clipped-surrogate updates on ``batch``."""
         cfg, pol = self.config, self.policy
-        x = pol.normalize(batch.obs)
-        acts = torch.as_tensor(batch.actions)
-        old_lp = torch.as_tensor(batch.log_probs)
-        adv_all = torch.as_tensor(batch.advantages)
-        ret = torch.as_tensor(batch.returns)
-        old_v = torch.as_tensor(batch.values)
+        x, device = pol.normalize(batch.obs), pol.device
+        acts, old_lp, adv_all, ret, old_v = (torch.as_tensor(a, device=device) for a in (
+            batch.actions, batch.log_probs, batch.advantages, batch.returns, batch.values))
         n = len(batch)
         names = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
         stats: dict[str, list[float]] = {k: [] for k in names}
@@ -107,11 +104,11 @@ class PPO:
             for start in range(0, n, cfg.minibatch_size):
                 rows = order[start:start + cfg.minibatch_size]
                 m = len(rows)
-                adv = adv_all[torch.as_tensor(rows)]
+                adv = adv_all[torch.as_tensor(rows, device=device)]
                 if cfg.normalize_advantages:            # over the whole minibatch, which every member holds
                     adv = standardize_advantages(adv)
                 share = my_rows(m, self.collective)
-                idx = torch.as_tensor(rows[share])
+                idx = torch.as_tensor(rows[share], device=device)
                 adv = adv[share]
                 dist = pol.distribution(x[idx])
                 lp = pol.log_prob(dist, acts[idx])

@@ -137,9 +137,9 @@ class REINFORCE:
     def update(self, batch: Batch) -> dict[str, float]:
         """One policy-gradient step on ``batch``, then the baseline's regression on its reward-to-go."""
         cfg, pol = self.config, self.policy
-        x = pol.normalize(batch.obs)
-        acts = torch.as_tensor(batch.actions)
-        adv = torch.as_tensor(batch.advantages)
+        x, device = pol.normalize(batch.obs), pol.device
+        acts, adv, old_lp, ret, old_v = (torch.as_tensor(a, device=device) for a in (
+            batch.actions, batch.advantages, batch.log_probs, batch.returns, batch.values))
         if cfg.normalize_advantages:
             adv = standardize_advantages(adv)
         pl, ent, _ = self.policy_loss(x, acts, adv)
@@ -150,10 +150,9 @@ class REINFORCE:
         self.optimizer.step()
         out = {"policy_loss": pl.item(), "entropy": ent.item(), "grad_norm": float(grad_norm)}
         with torch.no_grad():
-            log_ratio = pol.log_prob(pol.distribution(x), acts) - torch.as_tensor(batch.log_probs)
+            log_ratio = pol.log_prob(pol.distribution(x), acts) - old_lp
             out["approx_kl"] = ((log_ratio.exp() - 1) - log_ratio).mean().item()
         if cfg.baseline:
-            ret = torch.as_tensor(batch.returns)
             for _ in range(cfg.vf_iters):
                 vl = baseline_loss(pol.value(x), ret)
                 self.optimizer.zero_grad(set_to_none=True)
@@ -161,7 +160,7 @@ class REINFORCE:
                 self.optimizer.step()
             with torch.no_grad():
                 out["value_loss"] = baseline_loss(pol.value(x), ret).item()
-                out["explained_variance"] = float(1 - (ret - torch.as_tensor(batch.values)).var() / (ret.var() + 1e-8))
+                out["explained_variance"] = float(1 - (ret - old_v).var() / (ret.var() + 1e-8))
         if not pol.discrete:
             out["log_std"] = float(pol.log_std.mean().item())
         return out

@@ -9,6 +9,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from distirl.nets.device import module_device
 from distirl.nets.optim import adam
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import SquashedGaussianActor, TwinQ
@@ -89,9 +90,11 @@ class SAC:
                  seed: int = 0, absorbing: bool = False) -> None:
         self.actor, self.config, self.absorbing = actor, config, absorbing
         self.generator = torch.Generator().manual_seed(seed)     # the update's noise, kept in checkpoints
-        self.critic = TwinQ(actor.obs_dim + int(absorbing), actor.act_dim, policy)
+        device = module_device(actor)          # the critics and the temperature live beside the actor
+        self.critic = TwinQ(actor.obs_dim + int(absorbing), actor.act_dim, policy).to(device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.log_alpha = torch.tensor(float(torch.log(torch.tensor(config.init_alpha))), requires_grad=True)
+        self.log_alpha = torch.tensor(float(torch.log(torch.tensor(config.init_alpha))), requires_grad=True,
+                                      device=device)
         self.target_entropy = -float(actor.act_dim) if config.target_entropy is None else config.target_entropy
         self.actor_opt = adam(actor.parameters(), lr=config.lr)
         self.critic_opt = adam(self.critic.parameters(), lr=config.lr)

@@ -166,7 +166,7 @@ def fit_value(critic: nn.Module, x: torch.Tensor, returns: torch.Tensor, config:
     params = list(critic.parameters())
 
     def objective(rows: np.ndarray) -> torch.Tensor:
-        idx = torch.as_tensor(rows[my_rows(len(rows), collective)])
+        idx = torch.as_tensor(rows[my_rows(len(rows), collective)], device=x.device)
         mse = share_mean((critic(x[idx]).squeeze(-1) - returns[idx]) ** 2, len(rows))
         return mse + config.vf_l2 / collective.world_size * sum((w ** 2).sum() for w in weights)
 
@@ -193,7 +193,7 @@ def fit_value(critic: nn.Module, x: torch.Tensor, returns: torch.Tensor, config:
                 descend(order[s:s + config.vf_minibatch_size])
                 optimizer.step()
     with torch.no_grad():
-        idx = torch.as_tensor(everything[my_rows(len(x), collective)])
+        idx = torch.as_tensor(everything[my_rows(len(x), collective)], device=x.device)
         return reduce_scalars([share_mean((critic(x[idx]).squeeze(-1) - returns[idx]) ** 2, len(x))],
                               collective)[0]
 
@@ -223,13 +223,13 @@ class TRPO:
     def update(self, batch: Batch) -> dict[str, float]:
         """One natural-gradient step under the KL bound, then the value fit."""
         cfg, pol, group = self.config, self.policy, self.collective
-        x_all = pol.normalize(batch.obs)
+        x_all, device = pol.normalize(batch.obs), pol.device
         n = len(batch)
-        adv = torch.as_tensor(batch.advantages)
+        adv = torch.as_tensor(batch.advantages, device=device)
         if cfg.normalize_advantages:                # over the whole batch, which every member holds
             adv = standardize_advantages(adv)
         mine = my_rows(n, group)
-        x, acts, adv = x_all[mine], torch.as_tensor(batch.actions)[mine], adv[mine]
+        x, acts, adv = x_all[mine], torch.as_tensor(batch.actions, device=device)[mine], adv[mine]
         with torch.no_grad():
             old_dist = pol.distribution(x)
             old_lp = pol.log_prob(old_dist, acts)
@@ -281,8 +281,8 @@ class TRPO:
             out["expected_improve"] = expected
         with torch.no_grad():
             out["entropy"] = reduce_scalars([share_mean(pol.entropy(pol.distribution(x)), n)], group)[0]
-        out["value_loss"] = fit_value(pol.critic, x_all, torch.as_tensor(batch.returns), cfg, self.optimizer,
-                                      self.rng, group)
+        returns = torch.as_tensor(batch.returns, device=device)
+        out["value_loss"] = fit_value(pol.critic, x_all, returns, cfg, self.optimizer, self.rng, group)
         out.update(policy_kl=kl, step_frac=frac, backtracks=float(backtracks), accepted=float(accepted))
         if not pol.discrete:
             out["log_std"] = float(pol.log_std.mean().item())
