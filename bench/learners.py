@@ -7,7 +7,9 @@ computing its share of every minibatch, the gradients summed over gloo). The fig
 second (batch / seconds per update), median over ``--repeats`` timed updates after one warm-up; N = 1 and N = 2
 run back to back. Then, in one process, updates of a learner with torch's per-tensor Adam loop (the update before
 the fused kernel) interleaved with one on this machine's kernel. Also timed: one all-reduce of the policy's and the
-discriminator's parameter count (median of 200).
+discriminator's parameter count (median of 200), and two one-learner processes updating the whole batch at the same
+time: ``machine_ceiling`` = 2 x (one alone) / (each of two at once), the most any two processes gain on this machine
+(shared caches, memory bandwidth, other load), the bound to read N = 2's ``speedup`` against.
 
     python -m bench.learners --config configs/gail_hopper.yaml --config configs/bench_gail_hopper_cluster.yaml
 """
@@ -60,8 +62,10 @@ def _admit_and_update(learner: Any, fragments: list) -> float:
     return time.perf_counter() - t0
 
 
-def member(config: str, rank: int, size: int, address: str, repeats: int, out: Any) -> None:
-    """One learner process: sample, shard, then warm-up + ``repeats`` timed gather-and-update steps."""
+def member(config: str, rank: int, size: int, address: str, repeats: int, out: Any,
+           independent: bool = False) -> None:
+    """One learner process: sample, shard, then warm-up + ``repeats`` timed gather-and-update steps. ``independent``:
+    no group, the whole batch (``size`` one-learner runs at once: what this machine allows ``size`` processes)."""
     import numpy as np
     import torch
 
@@ -72,9 +76,9 @@ def member(config: str, rank: int, size: int, address: str, repeats: int, out: A
     torch.set_num_threads(1)
     cfg, learner_kwargs, sampler_kwargs = _learner_kwargs(config)
     batch, steps = _fixed_batch(cfg, sampler_kwargs)
-    shard = batch[rank::size]
+    shard = batch if independent else batch[rank::size]
     learner = make_learner(**learner_kwargs)
-    group = GlooGroup(address, rank, size, timeout_s=600) if size > 1 else Solo()
+    group = GlooGroup(address, rank, size, timeout_s=600) if size > 1 and not independent else Solo()
     learner.join(group)
     times = []
     for i in range(repeats + 1):
@@ -88,7 +92,7 @@ def member(config: str, rank: int, size: int, address: str, repeats: int, out: A
         if i > 0:
             times.append(time.perf_counter() - t0)
     reduce_us = {}
-    if size > 1:
+    if size > 1 and not independent:
         sizes = {"policy": sum(p.numel() for p in learner.policy.parameters())}
         rl = getattr(learner.reward_learner, "inner", learner.reward_learner)
         if rl is not None:
@@ -105,14 +109,15 @@ def member(config: str, rank: int, size: int, address: str, repeats: int, out: A
         out.put({"seconds": times, "batch_steps": steps, "allreduce": reduce_us})
 
 
-def measure(config: str, size: int, repeats: int) -> dict[str, Any]:
-    """Spawn ``size`` members; member 0's timings."""
+def measure(config: str, size: int, repeats: int, independent: bool = False) -> dict[str, Any]:
+    """Spawn ``size`` members (a group, or ``independent`` one-learner runs at once); member 0's timings."""
     from distirl.actors.learner_worker import free_port
 
     ctx = mp.get_context("spawn")
     out = ctx.Queue()
     address = f"127.0.0.1:{free_port('127.0.0.1')}"
-    procs = [ctx.Process(target=member, args=(config, r, size, address, repeats, out)) for r in range(size)]
+    procs = [ctx.Process(target=member, args=(config, r, size, address, repeats, out, independent))
+             for r in range(size)]
     for p in procs:
         p.start()
     result = out.get(timeout=3600)
@@ -164,8 +169,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     report: dict[str, Any] = {"cpu": cpu_info()["model"], "repeats": args.repeats, "configs": {}}
     for config in args.config:
         one, two = measure(config, 1, args.repeats), measure(config, 2, args.repeats)
-        report["configs"][config] = {"n1": one, "n2": two,
+        both = measure(config, 2, args.repeats, independent=True)
+        report["configs"][config] = {"n1": one, "n2": two, "two_independent": both,
                                      "speedup": round(one["s_per_update"] / two["s_per_update"], 2),
+                                     # two whole updates at once against one alone: the most N = 2 could give here
+                                     "machine_ceiling": round(2 * one["s_per_update"] / both["s_per_update"], 2),
                                      "adam": adam_kernels(config, args.repeats)}
         print(json.dumps({config: report["configs"][config]}), flush=True)
     print(json.dumps(report))

@@ -287,15 +287,16 @@ def fragment_with_episode_ends(seed: int = 0) -> Fragment:
 
 
 class RecordingAIRL(AIRL):
-    """AIRL that keeps the batch it trained on and the ``done`` flags it relabelled with."""
+    """AIRL that keeps the batch it trained on, the ``done`` flags it relabelled with and the rewards it gave."""
 
     def update(self, batch, log_prob=None):
         self.trained_on, self.relabel_done = batch, []
         return super().update(batch, log_prob)
 
-    def reward(self, obs, act, next_obs, done):
+    def raw_reward(self, obs, act, next_obs, done):
         self.relabel_done.append(np.asarray(done).copy())
-        return super().reward(obs, act, next_obs, done)
+        self.relabelled = super().raw_reward(obs, act, next_obs, done)
+        return self.relabelled
 
 
 def test_done_is_terminated_in_training_and_relabelling_alike():
@@ -312,7 +313,7 @@ def test_done_is_terminated_in_training_and_relabelling_alike():
     np.testing.assert_array_equal(np.concatenate(airl.relabel_done), trained.done)
     with torch.no_grad():                                       # the f in D's logit is the reward the policy gets
         f_trained = (airl.logits(trained) + torch.as_tensor(trained.log_probs)).numpy()
-    relabelled = np.concatenate(learner._last_rewards)
+    relabelled = airl.relabelled
     np.testing.assert_allclose(relabelled, f_trained, rtol=1e-5, atol=1e-6)
     cut = frag.truncated.reshape(-1)
     f_if_cut_were_terminal = airl.reward(trained.obs, trained.actions, trained.next_obs, terminated | cut)

@@ -14,7 +14,7 @@ from distirl.actors.learner_worker import free_port
 from distirl.actors.runner import backend_kwargs
 from distirl.jobs.imitation import load_job_demos, reward_learner_factory
 from distirl.jobs.training import resolve_config
-from distirl.nets.collective import GlooGroup, Solo, my_rows, reduce_gradients
+from distirl.nets.collective import GlooGroup, Solo, gather_rows, my_rows, reduce_gradients
 from distirl.rl.offpolicy import make_learner
 from distirl.rl.rollout import Sampler
 from distirl.transport.channel import pack_fragments, unpack_fragments
@@ -29,6 +29,8 @@ CASES = {
     "trpo-lbfgs": ("configs/gail_trpo_hopper.yaml", ["learner.train_batch_size=400", "env.num_envs=2",
                                                      "rollout.fragment_length=100", "trpo.vf_iters=5"]),
     "gail": ("configs/gail_invertedpendulum.yaml", SMALL),
+    "gail-normalized": ("configs/gail_invertedpendulum.yaml", SMALL + ["gail.normalize_reward=true"]),
+    "airl": ("configs/airl_hopper.yaml", SMALL + ["airl.minibatch_size=75"]),
     "vail": ("configs/vail_hopper.yaml", SMALL + ["vail.minibatch_size=75", "vail.i_c=0.01", "vail.alpha_beta=0.1"]),
 }
 
@@ -96,7 +98,7 @@ def _state(learner: Any) -> dict[str, np.ndarray]:
     return out
 
 
-@pytest.mark.parametrize("case", ["ppo", "trpo", "trpo-lbfgs", "gail"])
+@pytest.mark.parametrize("case", ["ppo", "trpo", "trpo-lbfgs", "gail", "gail-normalized", "airl"])
 def test_two_learners_hold_one_learners_weights(case):
     learner_kwargs, fragments = _setup(case)
     one = _state(_train(1, learner_kwargs, fragments)[0])
@@ -143,6 +145,34 @@ def test_gradient_sum_over_shares_is_the_full_minibatch_mean():
     assert sorted(got) == [0, 1, 2] and [my_rows(10, Solo())] == [slice(0, 10)]
     for r in range(3):
         torch.testing.assert_close(got[r], want, rtol=1e-6, atol=1e-6)
+
+
+def test_gather_rows_splits_a_whole_batch_pass_and_every_member_gets_all_rows():
+    """gather_rows over 3 members: each computes only its share (7 rows: 2, 2, 3), all get the whole (7, 2) result in
+    order, the same as one member computing every row."""
+    x = np.arange(14, dtype=np.float32).reshape(7, 2)
+    want = gather_rows(lambda r: x[r] * 2, 7, Solo())
+    np.testing.assert_array_equal(want, x * 2)
+    address = f"127.0.0.1:{free_port('127.0.0.1')}"
+    got: dict[int, np.ndarray] = {}
+    asked: dict[int, int] = {}
+
+    def member(r: int) -> None:
+        group = GlooGroup(address, r, 3, timeout_s=30)
+
+        def fn(rows: slice) -> np.ndarray:
+            asked[r] = len(x[rows])
+            return x[rows] * 2
+        got[r] = gather_rows(fn, 7, group)
+
+    threads = [threading.Thread(target=member, args=(r,)) for r in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert asked == {0: 2, 1: 2, 2: 3}
+    for r in range(3):
+        np.testing.assert_array_equal(got[r], want)
 
 
 def test_fragments_survive_the_gather_buffer_and_a_cut_one_is_refused():

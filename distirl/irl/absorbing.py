@@ -113,11 +113,19 @@ class AbsorbingRewardLearner:
             return lp
         return on_augmented
 
-    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
-        """Rewards of env transitions: a terminal one is scored as the step into ``s_a``."""
+    def raw_reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Unscaled rewards of env transitions: a terminal one is scored as the step into ``s_a``."""
         nxt = add_indicator(next_obs)
         nxt[np.asarray(done, bool)] = absorbing_state(self.obs_dim)
-        return self.inner.reward(add_indicator(obs), act, nxt, np.zeros(len(obs), bool))
+        return self.inner.raw_reward(add_indicator(obs), act, nxt, np.zeros(len(obs), bool))
+
+    def scale_reward(self, r: np.ndarray) -> np.ndarray:
+        """The inner learner's running reward scale."""
+        return self.inner.scale_reward(r)
+
+    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Rewards of env transitions: a terminal one is scored as the step into ``s_a``."""
+        return self.scale_reward(self.raw_reward(obs, act, next_obs, done))
 
     def reward_augmented(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
         """Rewards of augmented rows (absorbing self-loops included)."""

@@ -26,7 +26,8 @@ import numpy as np
 import torch
 
 from distirl.data.demos import Transitions
-from distirl.nets.collective import Collective, Solo, my_rows, reduce_gradients
+from distirl.nets.collective import Collective, Solo, gather_rows, my_rows, reduce_gradients
+from distirl.nets.device import to_numpy
 
 LogProbFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``log_prob(obs, actions) -> (B,)`` float32: log pi(a|s) under the current policy."""
@@ -203,14 +204,24 @@ class AdversarialRewardLearner(ABC):
         out["disc_trained"] = float(train)
         return out
 
-    @torch.no_grad()
-    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
-        """Relabelled reward of each transition, (B,) float32; ``done`` is ``terminated``."""
-        r = np.asarray(self.raw_reward(obs, act, next_obs, done), np.float32)
+    def scale_reward(self, r: np.ndarray) -> np.ndarray:
+        """Raw rewards divided by the running standard deviation, folding them into it first (``normalize_reward``),
+        or as given; (B,) float32."""
+        r = np.asarray(r, np.float32)
         if self.normalize_reward:
             self.reward_scale.update(r)
             r = (r / (self.reward_scale.std() + 1e-8)).astype(np.float32)
         return r
+
+    @torch.no_grad()
+    def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Relabelled reward of each transition, (B,) float32; ``done`` is ``terminated``."""
+        return self.scale_reward(self.raw_reward(obs, act, next_obs, done))
+
+    def over_rows(self, fn: Callable[[Transitions], torch.Tensor], t: Transitions) -> torch.Tensor:
+        """``fn`` on all rows of ``t`` (a whole-batch evaluation), each member of a learner group computing its share
+        of the rows (:func:`~distirl.nets.collective.gather_rows`); a float32 CPU tensor."""
+        return torch.from_numpy(gather_rows(lambda r: to_numpy(fn(t.take(r))), len(t), self.collective))
 
     def state(self) -> dict[str, Any]:
         """Checkpointable state: networks, reward scale, whether the stop rule has fired, the minibatch RNG."""

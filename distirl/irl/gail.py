@@ -186,7 +186,9 @@ class GAIL(AdversarialRewardLearner):
     @torch.no_grad()
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
         """Expert and policy accuracies of the current D."""
-        ea, pa = accuracies(self.logits(policy.obs, policy.actions), self.logits(expert.obs, expert.actions))
+        def logits(t: Transitions) -> torch.Tensor:
+            return self.logits(t.obs, t.actions)
+        ea, pa = accuracies(self.over_rows(logits, policy), self.over_rows(logits, expert))
         return {"expert_acc": ea, "policy_acc": pa}
 
     def network_state(self) -> dict[str, Any]:

@@ -155,10 +155,12 @@ class VAIL(AdversarialRewardLearner):
     @torch.no_grad()
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
         """Expert and policy accuracies of D at the encoder means, the mixture KL and beta."""
-        lp, mu_p, lv_p = self.net(self.inputs(policy.obs, policy.actions), sample=False)
-        le, mu_e, lv_e = self.net(self.inputs(expert.obs, expert.actions), sample=False)
-        ea, pa = accuracies(lp, le)
-        kl = 0.5 * (gaussian_kl_standard(mu_p, lv_p).mean() + gaussian_kl_standard(mu_e, lv_e).mean())
+        def logit_and_kl(t: Transitions) -> torch.Tensor:
+            logits, mu, logvar = self.net(self.inputs(t.obs, t.actions), sample=False)
+            return torch.stack([logits, gaussian_kl_standard(mu, logvar)], -1)
+        p, e = self.over_rows(logit_and_kl, policy), self.over_rows(logit_and_kl, expert)
+        ea, pa = accuracies(p[:, 0], e[:, 0])
+        kl = 0.5 * (p[:, 1].mean() + e[:, 1].mean())
         return {"expert_acc": ea, "policy_acc": pa, "kl": float(kl), "beta": self.beta}
 
     def network_state(self) -> dict[str, Any]:

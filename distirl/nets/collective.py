@@ -8,7 +8,7 @@ computing ``mean`` over all ``m`` rows. :class:`Solo` is the one-member case and
 from __future__ import annotations
 
 import datetime
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Protocol
 
 import numpy as np
@@ -94,6 +94,17 @@ def my_rows(m: int, collective: Collective) -> slice:
     """The contiguous share of a minibatch of ``m`` rows that this member computes."""
     r, w = collective.rank, collective.world_size
     return slice(r * m // w, (r + 1) * m // w)
+
+
+def gather_rows(fn: Callable[[slice], np.ndarray], n: int, collective: Collective) -> np.ndarray:
+    """A whole-batch pass split over the group: ``fn(rows)`` computes a float32 ``(len(rows), ...)`` result for this
+    member's share of ``n`` rows (:func:`my_rows`); every member gets all shares concatenated in rank order, the
+    ``(n, ...)`` array one member would compute with ``fn(slice(0, n))``."""
+    mine = np.ascontiguousarray(fn(my_rows(n, collective)), np.float32)
+    if collective.world_size == 1:
+        return mine
+    parts = collective.all_gather_bytes(mine.reshape(-1).view(np.uint8))
+    return np.concatenate([np.frombuffer(p, np.float32) for p in parts]).reshape(n, *mine.shape[1:])
 
 
 def share_mean(values: torch.Tensor, m: int) -> torch.Tensor:

@@ -4,8 +4,9 @@ The Ray ``LearnerWorker`` and the serial runner both drive this same object.
 """
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
@@ -15,7 +16,7 @@ import torch
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, as_float32, make_env, spaces_of
 from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
-from distirl.nets.collective import Collective
+from distirl.nets.collective import Collective, Solo, gather_rows
 from distirl.nets.device import check_device_name, resolve_device, to_numpy
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.gae import gae
@@ -24,7 +25,6 @@ from distirl.rl.reinforce import REINFORCE, ReinforceConfig
 from distirl.rl.trpo import TRPO, TRPOConfig
 from distirl.types import Batch, Fragment
 
-RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 LogProbFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
@@ -43,7 +43,15 @@ class RewardLearner(Protocol):
         ...
 
     def reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
-        """(B,) rewards of flat transitions."""
+        """(B,) rewards of flat transitions: ``scale_reward(raw_reward(...))``."""
+        ...
+
+    def raw_reward(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """(B,) rewards before any running scale (a pure function of the current networks)."""
+        ...
+
+    def scale_reward(self, r: np.ndarray) -> np.ndarray:
+        """Raw rewards as the policy gets them (divided by a running scale, which this call updates, or as given)."""
         ...
 
     def state(self) -> dict[str, Any]: ...
@@ -142,38 +150,36 @@ def reward_transitions(fragment: Fragment) -> Transitions:
 
 
 def fragments_to_batch(fragments: list[Fragment], policy: ActorCritic, gamma: float, lam: float,
-                       reward_fn: RewardFn | None = None, terminal_value: float | None = None) -> Batch:
+                       rewards: Sequence[np.ndarray] | None = None, terminal_value: float | None = None,
+                       collective: Collective = Solo()) -> Batch:
     """Flatten fragments into a batch with GAE advantages from the current critic.
 
-    ``reward_fn(obs, act, next_obs, done) -> (N,)``, when given, replaces the env reward (IRL).
+    ``rewards``, when given, are each fragment's (T, M) rewards that replace the env's (IRL relabelling).
     ``terminal_value``, when given, is the value after a termination (an absorbing state's return), bootstrapped
-    there instead of 0.
+    there instead of 0. In a learner group (``collective``) each member computes the critic's values of its share of
+    the rows and all are gathered (:func:`~distirl.nets.collective.gather_rows`).
     """
-    obs, acts, lps, advs, rets, vals = [], [], [], [], [], []
-    for f in fragments:
+    obs = np.concatenate([f.obs.reshape(f.num_steps, -1) for f in fragments])
+    both = np.concatenate([obs, *(f.next_obs.reshape(f.num_steps, -1) for f in fragments)])
+    with torch.no_grad():    # V(s) and V(s') in one pass
+        values = gather_rows(lambda r: to_numpy(policy.value(policy.normalize(both[r]))), len(both), collective)
+    v_all, nv_all = values[:len(obs)], values[len(obs):]
+    advs, offset = [], 0
+    for k, f in enumerate(fragments):
         t, m = f.rewards.shape
-        flat_obs = f.obs.reshape(t * m, -1)
-        flat_next = f.next_obs.reshape(t * m, -1)
-        with torch.no_grad():
-            v = to_numpy(policy.value(policy.normalize(flat_obs))).reshape(t, m)
-            nv = to_numpy(policy.value(policy.normalize(flat_next))).reshape(t, m)
-        rewards = f.rewards
-        if reward_fn is not None:
-            tr = reward_transitions(f)
-            rewards = np.asarray(reward_fn(tr.obs, tr.actions, tr.next_obs, tr.done), np.float32).reshape(t, m)
+        v, nv = v_all[offset:offset + t * m].reshape(t, m), nv_all[offset:offset + t * m].reshape(t, m)
+        offset += t * m
         terminated, truncated = f.terminated, f.truncated
         if terminal_value is not None:          # a termination enters the absorbing state: bootstrap its value
             nv = np.where(terminated, np.float32(terminal_value), nv)
             terminated, truncated = np.zeros_like(terminated), terminated | truncated
-        adv = gae(rewards, v, nv, terminated, truncated, gamma, lam)
-        obs.append(flat_obs)
-        acts.append(f.actions.reshape(t * m, *f.actions.shape[2:]))
-        lps.append(f.log_probs.reshape(-1))
-        advs.append(adv.reshape(-1))
-        vals.append(v.reshape(-1).astype(np.float32))
-        rets.append((adv + v).reshape(-1).astype(np.float32))
-    return Batch(obs=np.concatenate(obs), actions=np.concatenate(acts), log_probs=np.concatenate(lps),
-                 advantages=np.concatenate(advs), returns=np.concatenate(rets), values=np.concatenate(vals))
+        reward = f.rewards if rewards is None else rewards[k]
+        advs.append(gae(reward, v, nv, terminated, truncated, gamma, lam).reshape(-1))
+    advantages = np.concatenate(advs)
+    return Batch(obs=obs, actions=np.concatenate([f.actions.reshape(f.num_steps, *f.actions.shape[2:])
+                                                  for f in fragments]),
+                 log_probs=np.concatenate([f.log_probs.reshape(-1) for f in fragments]), advantages=advantages,
+                 returns=(advantages + v_all).astype(np.float32), values=v_all.astype(np.float32))
 
 
 class Learner:
@@ -219,8 +225,7 @@ class Learner:
         self.pending_steps = 0
         self.episode_returns: deque[float] = deque(maxlen=100)
         self.episodes = 0
-        self.reward_fn: RewardFn | None = self._relabel if self.reward_learner is not None else None
-        self._last_rewards: list[np.ndarray] = []
+        self.collective: Collective = Solo()
 
     def add(self, fragment: Fragment) -> bool:
         """Admit a fragment unless it is older than ``max_policy_lag`` versions; True when admitted."""
@@ -241,7 +246,7 @@ class Learner:
         join_reward = getattr(self.reward_learner, "join", None)
         if collective.world_size > 1 and self.reward_learner is not None and join_reward is None:
             raise ValueError(f"{type(self.reward_learner).__name__} cannot train in a learner group")
-        self.algorithm.collective = collective
+        self.collective = self.algorithm.collective = collective
         if join_reward is not None:
             join_reward(collective)
 
@@ -259,16 +264,17 @@ class Learner:
         reward_metrics = self.train_reward_learner(fragments) if self.reward_learner is not None else {}
         for f in fragments:
             self.policy.obs_rms.update(f.obs.reshape(-1, f.obs.shape[-1]))
-        self._last_rewards = []
         terminal_value = None
         if self.reward_learner is not None and hasattr(self.reward_learner, "terminal_value"):
             terminal_value = float(self.reward_learner.terminal_value(self.gamma))
             reward_metrics["absorbing_value"] = terminal_value
-        batch = fragments_to_batch(fragments, self.policy, self.gamma, self.lam, self.reward_fn, terminal_value)
+        rewards = self.relabel(fragments) if self.reward_learner is not None else None
+        batch = fragments_to_batch(fragments, self.policy, self.gamma, self.lam, rewards, terminal_value,
+                                   self.collective)
         metrics = self.algorithm.update(batch)
         metrics.update(reward_metrics)
-        if self._last_rewards:
-            metrics["irl_reward_mean"] = float(np.mean(np.concatenate(self._last_rewards)))
+        if rewards is not None:
+            metrics["irl_reward_mean"] = float(np.mean(np.concatenate([r.reshape(-1) for r in rewards])))
         self.version += 1
         self.trained_steps += len(batch)
         lags = [self.version - 1 - f.policy_version for f in fragments]
@@ -284,11 +290,19 @@ class Learner:
             return actions
         return np.clip(actions, *self._act_bounds).astype(np.float32)
 
-    def _relabel(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray) -> np.ndarray:
-        """The reward learner's reward of a flat batch (actions clipped as the env saw them)."""
-        r = np.asarray(self.reward_learner.reward(obs, self._clip(act), next_obs, done), np.float32)
-        self._last_rewards.append(r)
-        return r
+    def relabel(self, fragments: list[Fragment]) -> list[np.ndarray]:
+        """Each fragment's (T, M) rewards from the reward learner (actions clipped as the env saw them): the raw
+        rewards of the whole batch, split over a learner group, then scaled fragment by fragment in order, so the
+        running reward scale sees the same sequence whatever the group size."""
+        t = self._policy_transitions(fragments)
+        raw = gather_rows(lambda r: np.asarray(self.reward_learner.raw_reward(
+            t.obs[r], t.actions[r], t.next_obs[r], t.done[r]), np.float32), len(t), self.collective)
+        out, offset = [], 0
+        for f in fragments:
+            scaled = self.reward_learner.scale_reward(raw[offset:offset + f.num_steps])
+            out.append(np.asarray(scaled, np.float32).reshape(f.rewards.shape))
+            offset += f.num_steps
+        return out
 
     def log_prob(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """log pi(a|s) of the current policy, (B,) float32 (for reward learners that need it)."""
@@ -297,15 +311,26 @@ class Learner:
             lp = self.policy.log_prob(dist, torch.as_tensor(actions, device=self.device))
             return to_numpy(lp).astype(np.float32)
 
-    def train_reward_learner(self, fragments: list[Fragment]) -> dict[str, float]:
-        """Train the reward learner on the fragments' transitions (actions clipped as the env saw them)."""
+    def group_log_prob(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """:meth:`log_prob` of a whole batch, each member of a learner group computing its share of the rows."""
+        return gather_rows(lambda r: self.log_prob(obs[r], actions[r]), len(obs), self.collective)
+
+    def _policy_transitions(self, fragments: list[Fragment]) -> Transitions:
+        """The fragments' transitions, flat, actions clipped as the env saw them (``log_probs`` unset)."""
         parts = [reward_transitions(f) for f in fragments]
-        obs = np.concatenate([t.obs for t in parts])
-        raw = np.concatenate([t.actions for t in parts])
-        lp = self.log_prob(obs, raw) if self.reward_learner.needs_log_probs else None
-        batch = Transitions(obs=obs, actions=self._clip(raw), next_obs=np.concatenate([t.next_obs for t in parts]),
-                            done=np.concatenate([t.done for t in parts]), log_probs=lp)
-        return self.reward_learner.update(batch, self.log_prob)
+        return Transitions(obs=np.concatenate([t.obs for t in parts]),
+                           actions=self._clip(np.concatenate([t.actions for t in parts])),
+                           next_obs=np.concatenate([t.next_obs for t in parts]),
+                           done=np.concatenate([t.done for t in parts]))
+
+    def train_reward_learner(self, fragments: list[Fragment]) -> dict[str, float]:
+        """Train the reward learner on the fragments' transitions (actions clipped as the env saw them; the policy's
+        log-probabilities, when it needs them, of the actions as sampled)."""
+        batch = self._policy_transitions(fragments)
+        if self.reward_learner.needs_log_probs:
+            sampled = np.concatenate([reward_transitions(f).actions for f in fragments])
+            batch = dataclasses.replace(batch, log_probs=self.group_log_prob(batch.obs, sampled))
+        return self.reward_learner.update(batch, self.group_log_prob)
 
     def weights(self) -> dict[str, np.ndarray]:
         """Current policy weights and normaliser statistics."""
