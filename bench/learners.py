@@ -4,12 +4,13 @@ Each member is its own process with one torch thread. It samples the config's gl
 every member), keeps its shard (every N-th fragment, as the sharded workers deliver it) and then, per update, does
 what a LearnerWorker's ``step`` does: pack its shard, all-gather every member's, unpack, admit, update (each member
 computing its share of every minibatch, the gradients summed over gloo). The figure is env steps of updates per
-second (batch / seconds per update), median over ``--repeats`` timed updates after one warm-up; N = 1 and N = 2
-run back to back. Then, in one process, updates of a learner with torch's per-tensor Adam loop (the update before
-the fused kernel) interleaved with one on this machine's kernel. Also timed: one all-reduce of the policy's and the
-discriminator's parameter count (median of 200), and two one-learner processes updating the whole batch at the same
-time: ``machine_ceiling`` = 2 x (one alone) / (each of two at once), the most any two processes gain on this machine
-(shared caches, memory bandwidth, other load), the bound to read N = 2's ``speedup`` against.
+second (batch / seconds per update), median over ``--repeats`` timed updates after one warm-up; ratios are medians
+of each round's paired ratio. Three layouts are alive together and their updates interleaved round by round: N = 1,
+N = 2, and two independent one-learner processes updating the whole batch at once, whose ``machine_ceiling`` = 2 x
+(one alone) / (each of two at once) is the most any two processes gain on this machine (shared caches, memory
+bandwidth, other load): the bound to read N = 2's ``speedup`` against. Also timed: one all-reduce of the policy's
+and the discriminator's parameter count (median of 200), and, in one process, updates of a learner with torch's
+per-tensor Adam loop (the update before the fused kernel) interleaved with one on this machine's kernel.
 
     python -m bench.learners --config configs/gail_hopper.yaml --config configs/bench_gail_hopper_cluster.yaml
 """
@@ -62,10 +63,10 @@ def _admit_and_update(learner: Any, fragments: list) -> float:
     return time.perf_counter() - t0
 
 
-def member(config: str, rank: int, size: int, address: str, repeats: int, out: Any,
-           independent: bool = False) -> None:
-    """One learner process: sample, shard, then warm-up + ``repeats`` timed gather-and-update steps. ``independent``:
-    no group, the whole batch (``size`` one-learner runs at once: what this machine allows ``size`` processes)."""
+def member(config: str, rank: int, size: int, address: str, independent: bool, orders: Any, out: Any) -> None:
+    """One learner process: sample, shard, then one gather-and-update step per ``"update"`` order (its seconds go to
+    ``out``), all-reduce timings on ``"allreduce"``, leave on ``"stop"``. ``independent``: no group, the whole batch
+    (one of ``size`` one-learner runs at once: what this machine gives ``size`` processes)."""
     import numpy as np
     import torch
 
@@ -78,58 +79,91 @@ def member(config: str, rank: int, size: int, address: str, repeats: int, out: A
     batch, steps = _fixed_batch(cfg, sampler_kwargs)
     shard = batch if independent else batch[rank::size]
     learner = make_learner(**learner_kwargs)
-    group = GlooGroup(address, rank, size, timeout_s=600) if size > 1 and not independent else Solo()
+    group = GlooGroup(address, rank, size, timeout_s=3600) if size > 1 and not independent else Solo()
     learner.join(group)
-    times = []
-    for i in range(repeats + 1):
-        t0 = time.perf_counter()
-        mine = [dataclasses.replace(f, policy_version=learner.version) for f in shard]
-        parts = group.all_gather_bytes(pack_fragments(mine))
-        for part in parts:
-            for f in unpack_fragments(part):
-                learner.add(f)
-        learner.update()
-        if i > 0:
-            times.append(time.perf_counter() - t0)
-    reduce_us = {}
-    if size > 1 and not independent:
+    out.put(("ready", steps))
+    while (order := orders.get()) != "stop":
+        if order == "update":
+            t0 = time.perf_counter()
+            mine = [dataclasses.replace(f, policy_version=learner.version) for f in shard]
+            for part in group.all_gather_bytes(pack_fragments(mine)):
+                for f in unpack_fragments(part):
+                    learner.add(f)
+            learner.update()
+            out.put(("seconds", time.perf_counter() - t0))
+            continue
         sizes = {"policy": sum(p.numel() for p in learner.policy.parameters())}
         rl = getattr(learner.reward_learner, "inner", learner.reward_learner)
         if rl is not None:
             sizes["discriminator"] = sum(p.numel() for g in rl.optimizer.param_groups for p in g["params"])
+        reduce_us = {}
         for name, n in sizes.items():
-            flat = torch.zeros(n + 5)
-            t = []
+            flat, t = torch.zeros(n + 5), []
             for _ in range(200):
                 t0 = time.perf_counter()
                 group.all_reduce_sum(flat)
                 t.append(time.perf_counter() - t0)
-            reduce_us[name] = {"params": n, "us": 1e6 * float(np.median(t))}
-    if rank == 0:
-        out.put({"seconds": times, "batch_steps": steps, "allreduce": reduce_us})
+            reduce_us[name] = {"params": n, "us": round(1e6 * float(np.median(t)), 1)}
+        out.put(("allreduce", reduce_us))
 
 
-def measure(config: str, size: int, repeats: int, independent: bool = False) -> dict[str, Any]:
-    """Spawn ``size`` members (a group, or ``independent`` one-learner runs at once); member 0's timings."""
+LAYOUTS = {"n1": (1, False), "n2": (2, False), "two_independent": (2, True)}
+"""The measured layouts: (processes, independent)."""
+
+
+def measure(config: str, repeats: int) -> dict[str, Any]:
+    """The :data:`LAYOUTS` side by side, their updates interleaved: each round runs one update of every layout in
+    turn (its processes at once, the others idle), so slow drifts in this machine's load reach all of them alike.
+    Medians over ``repeats`` rounds after a warm-up round; member 0's seconds."""
     from distirl.actors.learner_worker import free_port
 
     ctx = mp.get_context("spawn")
-    out = ctx.Queue()
-    address = f"127.0.0.1:{free_port('127.0.0.1')}"
-    procs = [ctx.Process(target=member, args=(config, r, size, address, repeats, out, independent))
-             for r in range(size)]
-    for p in procs:
-        p.start()
-    result = out.get(timeout=3600)
-    for p in procs:
-        p.join(timeout=60)
-        if p.exitcode != 0:
-            raise RuntimeError(f"learner {procs.index(p)} of {size} exited with {p.exitcode}")
-    median = statistics.median(result["seconds"])
-    return {"learners": size, "s_per_update": round(median, 3),
-            "batch_steps": result["batch_steps"],
-            "update_steps_per_s": round(result["batch_steps"] / median, 1),
-            "all_s": [round(x, 3) for x in result["seconds"]], "allreduce": result["allreduce"]}
+    procs: dict[str, list[Any]] = {}
+    chans: dict[str, list[tuple[Any, Any]]] = {}
+    for name, (size, independent) in LAYOUTS.items():
+        address = f"127.0.0.1:{free_port('127.0.0.1')}"
+        chans[name] = [(ctx.Queue(), ctx.Queue()) for _ in range(size)]
+        procs[name] = [ctx.Process(target=member, args=(config, r, size, address, independent, *chans[name][r]))
+                       for r in range(size)]
+        for p in procs[name]:
+            p.start()
+
+    def ask(name: str, order: str) -> list[Any]:
+        for orders, _ in chans[name]:
+            orders.put(order)
+        return [out.get(timeout=3600)[1] for _, out in chans[name]]
+
+    try:
+        steps = [out.get(timeout=3600)[1] for name in LAYOUTS for _, out in chans[name]][0]
+        times: dict[str, list[float]] = {name: [] for name in LAYOUTS}
+        for i in range(repeats + 1):
+            for name in LAYOUTS:
+                seconds = ask(name, "update")[0]
+                if i > 0:
+                    times[name].append(seconds)
+        allreduce = ask("n2", "allreduce")[0]
+    finally:
+        for name in LAYOUTS:
+            for orders, _ in chans[name]:
+                orders.put("stop")
+            for p in procs[name]:
+                p.join(timeout=60)
+    result: dict[str, Any] = {}
+    for name, (size, _) in LAYOUTS.items():
+        median = statistics.median(times[name])
+        result[name] = {"learners": size, "s_per_update": round(median, 3), "batch_steps": steps,
+                        "update_steps_per_s": round(steps / median, 1), "all_s": [round(x, 3) for x in times[name]]}
+    result["n2"]["allreduce"] = allreduce
+    return result
+
+
+def paired_ratios(m: dict[str, Any]) -> dict[str, float]:
+    """Medians over rounds of each round's ratios: ``speedup`` = N = 1's seconds / N = 2's, and ``machine_ceiling``
+    = 2 x N = 1's / each of two independent processes' (two whole updates at once against one alone: the most N = 2
+    could give here)."""
+    one, two, both = (m[k]["all_s"] for k in ("n1", "n2", "two_independent"))
+    return {"speedup": round(statistics.median(a / b for a, b in zip(one, two)), 2),
+            "machine_ceiling": round(statistics.median(2 * a / c for a, c in zip(one, both)), 2)}
 
 
 def adam_kernels(config: str, repeats: int) -> dict[str, Any]:
@@ -168,12 +202,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = ap.parse_args(argv)
     report: dict[str, Any] = {"cpu": cpu_info()["model"], "repeats": args.repeats, "configs": {}}
     for config in args.config:
-        one, two = measure(config, 1, args.repeats), measure(config, 2, args.repeats)
-        both = measure(config, 2, args.repeats, independent=True)
-        report["configs"][config] = {"n1": one, "n2": two, "two_independent": both,
-                                     "speedup": round(one["s_per_update"] / two["s_per_update"], 2),
-                                     # two whole updates at once against one alone: the most N = 2 could give here
-                                     "machine_ceiling": round(2 * one["s_per_update"] / both["s_per_update"], 2),
+        m = measure(config, args.repeats)
+        report["configs"][config] = {**m, **paired_ratios(m),
                                      "adam": adam_kernels(config, args.repeats)}
         print(json.dumps({config: report["configs"][config]}), flush=True)
     print(json.dumps(report))
