@@ -4,7 +4,8 @@
 learning rate, discount, Polyak rate, batch, buffer, warm-up, replay ratio, network widths, temperature and step
 budget; every ``learner.train_batch_size * eval.every_updates`` steps it plays the config's evaluation episodes
 (same seeds, deterministic actions, :func:`distirl.rl.learner.evaluate_policy`). Writes
-``<run.out>/<run.name>-sb3-s<seed>/curve.csv`` and prints a JSON summary (steps to ``--target``, wall time).
+``<run.out>/<run.name>-sb3-s<seed>/curve.csv`` (a row per evaluation, as they happen) and prints a JSON summary
+(steps to ``--target``, wall time).
 Needs the ``bench`` extra (``pip install --no-deps stable-baselines3`` keeps this venv's gymnasium).
 """
 from __future__ import annotations
@@ -50,6 +51,9 @@ def run(config: str, seed: int, target: float) -> dict[str, Any]:
     folder.mkdir(parents=True, exist_ok=True)
     curve: list[dict[str, float]] = []
     start = time.perf_counter()
+    fields = ["env_steps", "eval_return", "wall_s"]
+    with open(folder / "curve.csv", "w", newline="") as fh:     # written as it grows: a stopped run keeps its curve
+        csv.DictWriter(fh, fieldnames=fields).writeheader()
 
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:
@@ -59,6 +63,8 @@ def run(config: str, seed: int, target: float) -> dict[str, Any]:
                 curve.append({"env_steps": self.num_timesteps, "eval_return": value,
                               "wall_s": time.perf_counter() - start})
                 print(json.dumps(curve[-1]), flush=True)
+                with open(folder / "curve.csv", "a", newline="") as fh:
+                    csv.DictWriter(fh, fieldnames=fields).writerow(curve[-1])
             return True
 
     env = gym.make(cfg.env.id)
@@ -72,10 +78,6 @@ def run(config: str, seed: int, target: float) -> dict[str, Any]:
                 seed=seed, device="cpu", verbose=0)
     model.learn(total_timesteps=cfg.run.total_env_steps, callback=Evaluate())
     wall = time.perf_counter() - start
-    with open(folder / "curve.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=["env_steps", "eval_return", "wall_s"])
-        writer.writeheader()
-        writer.writerows(curve)
     reached = next((row for row in curve if row["eval_return"] >= target), None)
     summary = {"library": "stable-baselines3", "config": config, "seed": seed, "env_id": cfg.env.id,
                "env_steps": cfg.run.total_env_steps, "wall_s": wall, "target": target,
