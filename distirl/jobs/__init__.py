@@ -24,6 +24,7 @@ JOB_MODULES: dict[str, str] = {
     "vail": "distirl.jobs.imitation",
     "airl": "distirl.jobs.imitation",
     "dac": "distirl.jobs.imitation",
+    "gcl_continuous": "distirl.jobs.imitation",
     "bc": "distirl.jobs.imitation",
     "easy21_qlearning": "distirl.jobs.tabular",
     "easy21_mc": "distirl.jobs.tabular",

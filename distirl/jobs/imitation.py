@@ -35,6 +35,7 @@ from distirl.envs.make import EnvConfig, make_env, spaces_of
 from distirl.irl.absorbing import AbsorbingRewardLearner
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
 from distirl.irl.airl import AIRL, AIRLConfig
+from distirl.irl.gcl_continuous import GCLContinuous, GCLContinuousConfig
 from distirl.irl.bc import BC, BCConfig
 from distirl.irl.gail import GAIL, GAILConfig
 from distirl.irl.vail import VAIL, VAILConfig
@@ -71,14 +72,14 @@ class ImitationConfig:
                              "imitation.subsample >= 1")
 
 
-REWARD_SECTION = {"gail": "gail", "vail": "vail", "airl": "airl", "dac": "gail"}
+REWARD_SECTION = {"gail": "gail", "vail": "vail", "airl": "airl", "dac": "gail", "gcl_continuous": "gcl_continuous"}
 """Each adversarial job's reward learner, by its config section (DAC trains GAIL's discriminator)."""
 
 
 @dataclass(frozen=True)
 class ImitationJobConfig(RLJobConfig):
-    """An adversarial imitation job: the job name (gail, vail, airl) picks the reward learner; ``dac`` is GAIL's
-    discriminator with SAC on a replay buffer (discriminator-actor-critic)."""
+    """An adversarial imitation job: the job name (gail, vail, airl, gcl_continuous) picks the reward learner;
+    ``dac`` is GAIL's discriminator with SAC on a replay buffer (discriminator-actor-critic)."""
 
     job: str = "gail"
     imitation: ImitationConfig = ImitationConfig()
@@ -86,6 +87,7 @@ class ImitationJobConfig(RLJobConfig):
     gail: GAILConfig = GAILConfig()
     vail: VAILConfig = VAILConfig()
     airl: AIRLConfig = AIRLConfig()
+    gcl_continuous: GCLContinuousConfig = GCLContinuousConfig()
     bc: BCConfig = BCConfig()
 
     def __post_init__(self) -> None:
@@ -102,7 +104,7 @@ class ImitationJobConfig(RLJobConfig):
 
     def unused_sections(self) -> dict[str, str]:
         """The policy optimiser ``learner.algorithm`` does not pick and the reward learners the job is not."""
-        return super().unused_sections() | {name: f"job: {name}" for name in ("gail", "vail", "airl")
+        return super().unused_sections() | {name: f"job: {name}" for name in ("gail", "vail", "airl", "gcl_continuous")
                                             if name != REWARD_SECTION[self.job]}
 
 
@@ -155,9 +157,9 @@ def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig) -> 
 def make_reward_learner(name: str, *, obs_dim: int, act_dim: int, discrete: bool, config: Any,
                         schedule: AdversarialConfig, expert: Transitions,
                         seed: int) -> AdversarialRewardLearner | AbsorbingRewardLearner:
-    """The reward learner of job ``name`` (gail, vail, airl; dac's is GAIL's), trained on ``schedule``, on
+    """The reward learner of job ``name`` (gail, vail, airl, gcl_continuous; dac's is GAIL's), trained on ``schedule``, on
     absorbing-state transitions when ``schedule.absorbing``."""
-    cls = {"gail": GAIL, "vail": VAIL, "airl": AIRL}[REWARD_SECTION[name]]
+    cls = {"gail": GAIL, "vail": VAIL, "airl": AIRL, "gcl_continuous": GCLContinuous}[REWARD_SECTION[name]]
     make = functools.partial(cls, act_dim=act_dim, config=config, schedule=schedule, discrete=discrete, seed=seed)
     if schedule.absorbing:
         return AbsorbingRewardLearner(make, expert=expert, obs_dim=obs_dim, obs_clip=config.obs_clip)
@@ -316,5 +318,5 @@ def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = No
 
 
 JOBS = {name: Job(config_cls=ImitationJobConfig, run=run_imitation_job, workers="workers.num_workers")
-        for name in ("gail", "vail", "airl", "dac")}
+        for name in ("gail", "vail", "airl", "dac", "gcl_continuous")}
 JOBS["bc"] = Job(config_cls=BCJobConfig, run=run_bc_job)
