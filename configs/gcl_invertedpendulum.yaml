@@ -1,7 +1,8 @@
 # Guided cost learning (Finn et al. 2016) on InvertedPendulum-v5 from 25 shipped expert trajectories: a learned
 # reward r(s, a), log Z importance-sampled from the mixture of policy samples and a behaviour-cloned density of the
 # demonstrations, the lecture's discriminator form as the loss, and PPO with an entropy bonus on r. Absorbing states
-# on, so no sign of r pays for surviving or for falling by itself. Stops at normalised score 0.9.
+# on, so no sign of r pays for surviving or for falling by itself (though an untrained r already prefers one or the
+# other: configs/gcl_invertedpendulum_untrained.yaml is the control). Stops at normalised score 0.9.
 job: gcl_continuous
 run:
   name: gcl-invertedpendulum
