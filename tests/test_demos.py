@@ -171,6 +171,25 @@ def test_record_from_checkpoint_and_architecture_mismatch(tmp_path):
         record(run / "checkpoints/last.pt", episodes=1, out=out)
 
 
+def test_record_from_a_sac_checkpoint_uses_its_squashed_actor(tmp_path):
+    """A SAC run's checkpoint records with its tanh-squashed actor: the recorded actions are that actor's mean."""
+    from distirl.rl.offpolicy import OffPolicyLearner
+
+    _, cfg = resolve_config("configs/sac_pendulum.yaml", ["policy.hidden=[8]"])
+    run = tmp_path / "sac"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    learner = OffPolicyLearner(env=cfg.env, policy=cfg.policy, sac=cfg.sac, learner=cfg.learner)
+    (run / "checkpoints" / "last.pt").write_bytes(learner.state())
+    out = tmp_path / "rec.npz"
+    assert main(["record", "--checkpoint", str(run / "checkpoints/last.pt"), "--episodes", "2", "--out", str(out)]) == 0
+    demos = load_demos(out)
+    assert demos.num_trajectories == 2 and demos.env_id == "Pendulum-v1"
+    t = demos.transitions()
+    want, _, _ = learner.policy.act(t.obs[:5], deterministic=True)
+    np.testing.assert_allclose(t.actions[:5], want, rtol=1e-5, atol=1e-6)
+
+
 @pytest.mark.parametrize("override,needle", [
     ("imitation.demos=data/demos/hopper-v5.npz", "field 'obs' has per-step shape (11,)"),
     ("imitation.demos=data/demos/none.npz", "demonstration file not found"),

@@ -11,8 +11,15 @@ from typing import Any
 import ray
 from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError, RayTaskError
 
-from distirl.actors.cluster import (describe_request, ensure_ray, fit_bundle, learner_gpus, pinned, trial_bundle_cpus,
-                                    wait_placed)
+from distirl.actors.cluster import (
+    describe_request,
+    ensure_ray,
+    fit_bundle,
+    learner_gpus,
+    pinned,
+    trial_bundle_cpus,
+    wait_placed,
+)
 from distirl.actors.evaluation_worker import EvaluationWorker
 from distirl.actors.learner_group import LearnerGroup
 from distirl.actors.rollout_worker import RolloutWorker

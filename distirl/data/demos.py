@@ -291,7 +291,8 @@ def normalized_score(ret: float, random: float, expert: float) -> float:
 
 def record_demos(policy: Any, env: gym.Env, *, env_id: str, episodes: int, seed: int, command: str,
                  deterministic: bool = True) -> DemoSet:
-    """Roll out ``policy`` (an ActorCritic) for ``episodes`` episodes and package them with metadata."""
+    """Roll out ``policy`` (an ActorCritic or a squashed Gaussian actor) for ``episodes`` episodes and package them
+    with metadata."""
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
 
     def act(o: np.ndarray) -> np.ndarray:

@@ -35,13 +35,14 @@ from distirl.envs.make import EnvConfig, make_env, spaces_of
 from distirl.irl.absorbing import AbsorbingRewardLearner
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
 from distirl.irl.airl import AIRL, AIRLConfig
-from distirl.irl.gcl_continuous import GCLContinuous, GCLContinuousConfig
 from distirl.irl.bc import BC, BCConfig
 from distirl.irl.gail import GAIL, GAILConfig
+from distirl.irl.gcl_continuous import GCLContinuous, GCLContinuousConfig
 from distirl.irl.vail import VAIL, VAILConfig
 from distirl.jobs import Job
 from distirl.nets.checkpoint import load_checkpoint
 from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.nets.squashed import make_policy
 from distirl.rl.learner import EvalConfig
 from distirl.rl.offpolicy import OFF_POLICY
 
@@ -138,8 +139,10 @@ def load_job_demos(env: EnvConfig, imitation: ImitationConfig) -> DemoSet:
     return demos.head(imitation.num_trajectories) if imitation.num_trajectories else demos
 
 
-def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig) -> dict[str, np.ndarray]:
-    """Policy weights of a checkpoint, checked against the config's architecture (ConfigError otherwise)."""
+def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig,
+                            squashed: bool = False) -> dict[str, np.ndarray]:
+    """Policy weights of a checkpoint, checked against the config's architecture (SAC's squashed Gaussian when
+    ``squashed``; ConfigError otherwise)."""
     p = resolve_path(path)
     if not p.is_file():
         raise ConfigError(f"checkpoint not found: {p}")
@@ -148,7 +151,7 @@ def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig) -> 
     except Exception as exc:  # any unreadable file is a config problem here
         raise ConfigError(f"{p}: not a distirl checkpoint ({type(exc).__name__}: {exc})") from None
     try:
-        ActorCritic(*spaces_of(env), policy).set_weights(weights)
+        make_policy(*spaces_of(env), policy, squashed=squashed).set_weights(weights)
     except ValueError as exc:
         raise ConfigError(f"{p}: checkpoint of another architecture than policy {policy} on {env.id}: {exc}") from None
     return weights
@@ -157,8 +160,8 @@ def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig) -> 
 def make_reward_learner(name: str, *, obs_dim: int, act_dim: int, discrete: bool, config: Any,
                         schedule: AdversarialConfig, expert: Transitions,
                         seed: int) -> AdversarialRewardLearner | AbsorbingRewardLearner:
-    """The reward learner of job ``name`` (gail, vail, airl, gcl_continuous; dac's is GAIL's), trained on ``schedule``, on
-    absorbing-state transitions when ``schedule.absorbing``."""
+    """The reward learner of job ``name`` (gail, vail, airl, gcl_continuous; dac's is GAIL's), trained on
+    ``schedule``, on absorbing-state transitions when ``schedule.absorbing``."""
     cls = {"gail": GAIL, "vail": VAIL, "airl": AIRL, "gcl_continuous": GCLContinuous}[REWARD_SECTION[name]]
     make = functools.partial(cls, act_dim=act_dim, config=config, schedule=schedule, discrete=discrete, seed=seed)
     if schedule.absorbing:
@@ -284,8 +287,9 @@ def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = No
         except DemoError as exc:
             raise ConfigError(f"--minari-id {minari_id}: {exc}") from None
     _, cfg = resolve_config(config_path)
-    weights = load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy)
-    policy = ActorCritic(*spaces_of(cfg.env), cfg.policy)
+    squashed = cfg.learner.algorithm in OFF_POLICY          # a SAC (or DAC) run's squashed Gaussian actor
+    weights = load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy, squashed)
+    policy = make_policy(*spaces_of(cfg.env), cfg.policy, squashed=squashed)
     policy.set_weights(weights)
     env = make_env(cfg.env)
     command = (f"python launch.py record --checkpoint {checkpoint} --episodes {episodes}"
