@@ -18,6 +18,7 @@ POLICY = ["run.total_env_steps=1", "learner.train_batch_size=256", "env.num_envs
           "eval.episodes=1", "eval.every_updates=1000"]
 SMOKE = {
     "ppo": POLICY, "trpo": POLICY, "reinforce": POLICY, "gail": POLICY, "vail": POLICY, "airl": POLICY,
+    "gcl_continuous": POLICY,
     "sac": POLICY + ["sac.learning_starts=64", "sac.batch_size=32"],
     "dac": POLICY + ["sac.learning_starts=64", "sac.batch_size=32"],
     "bc": ["bc.epochs=1", "eval.episodes=1"],

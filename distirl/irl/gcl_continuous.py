@@ -57,7 +57,7 @@ class GCLContinuousConfig:
     """Inputs standardised by the demonstrations' statistics, clipped to +-obs_clip."""
     weight_decay: float = 0.0
     """Adam L2 weight decay on the reward network."""
-    demo_epochs: int = 50
+    demo_epochs: int = 10
     """Behaviour-cloning epochs of the demonstrations' density pi_E."""
 
     def __post_init__(self) -> None:
