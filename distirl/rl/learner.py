@@ -261,14 +261,15 @@ class Learner:
     def update(self) -> dict[str, float]:
         """One policy update on the pending fragments; bumps the policy version."""
         fragments, self.pending, self.pending_steps = self.pending, [], 0
-        reward_metrics = self.train_reward_learner(fragments) if self.reward_learner is not None else {}
+        flat, sampled = self._policy_transitions(fragments) if self.reward_learner is not None else (None, None)
+        reward_metrics = self.train_reward_learner(flat, sampled) if flat is not None else {}
         for f in fragments:
             self.policy.obs_rms.update(f.obs.reshape(-1, f.obs.shape[-1]))
         terminal_value = None
         if self.reward_learner is not None and hasattr(self.reward_learner, "terminal_value"):
             terminal_value = float(self.reward_learner.terminal_value(self.gamma))
             reward_metrics["absorbing_value"] = terminal_value
-        rewards = self.relabel(fragments) if self.reward_learner is not None else None
+        rewards = self.relabel(fragments, flat) if flat is not None else None
         batch = fragments_to_batch(fragments, self.policy, self.gamma, self.lam, rewards, terminal_value,
                                    self.collective)
         metrics = self.algorithm.update(batch)
@@ -290,11 +291,11 @@ class Learner:
             return actions
         return np.clip(actions, *self._act_bounds).astype(np.float32)
 
-    def relabel(self, fragments: list[Fragment]) -> list[np.ndarray]:
+    def relabel(self, fragments: list[Fragment], t: Transitions) -> list[np.ndarray]:
         """Each fragment's (T, M) rewards from the reward learner (actions clipped as the env saw them): the raw
         rewards of the whole batch, split over a learner group, then scaled fragment by fragment in order, so the
-        running reward scale sees the same sequence whatever the group size."""
-        t = self._policy_transitions(fragments)
+        running reward scale sees the same sequence whatever the group size; ``t`` is their flat transitions
+        (:meth:`_policy_transitions`)."""
         raw = gather_rows(lambda r: np.asarray(self.reward_learner.raw_reward(
             t.obs[r], t.actions[r], t.next_obs[r], t.done[r]), np.float32), len(t), self.collective)
         out, offset = [], 0
@@ -315,20 +316,19 @@ class Learner:
         """:meth:`log_prob` of a whole batch, each member of a learner group computing its share of the rows."""
         return gather_rows(lambda r: self.log_prob(obs[r], actions[r]), len(obs), self.collective)
 
-    def _policy_transitions(self, fragments: list[Fragment]) -> Transitions:
-        """The fragments' transitions, flat, actions clipped as the env saw them (``log_probs`` unset)."""
+    def _policy_transitions(self, fragments: list[Fragment]) -> tuple[Transitions, np.ndarray]:
+        """The fragments' transitions, flat, actions clipped as the env saw them (``log_probs`` unset), and the
+        actions as sampled."""
         parts = [reward_transitions(f) for f in fragments]
-        return Transitions(obs=np.concatenate([t.obs for t in parts]),
-                           actions=self._clip(np.concatenate([t.actions for t in parts])),
+        sampled = np.concatenate([t.actions for t in parts])
+        return Transitions(obs=np.concatenate([t.obs for t in parts]), actions=self._clip(sampled),
                            next_obs=np.concatenate([t.next_obs for t in parts]),
-                           done=np.concatenate([t.done for t in parts]))
+                           done=np.concatenate([t.done for t in parts])), sampled
 
-    def train_reward_learner(self, fragments: list[Fragment]) -> dict[str, float]:
-        """Train the reward learner on the fragments' transitions (actions clipped as the env saw them; the policy's
-        log-probabilities, when it needs them, of the actions as sampled)."""
-        batch = self._policy_transitions(fragments)
+    def train_reward_learner(self, batch: Transitions, sampled: np.ndarray) -> dict[str, float]:
+        """Train the reward learner on the update's flat transitions (actions clipped as the env saw them; the
+        policy's log-probabilities, when it needs them, of the ``sampled`` actions)."""
         if self.reward_learner.needs_log_probs:
-            sampled = np.concatenate([reward_transitions(f).actions for f in fragments])
             batch = dataclasses.replace(batch, log_probs=self.group_log_prob(batch.obs, sampled))
         return self.reward_learner.update(batch, self.group_log_prob)
 
