@@ -17,11 +17,14 @@ install: $(VENV)/.installed
 run: install
 	$(PY) launch.py --workers 2
 
+# Two pytest workers: every Ray test runs on one of them, in turn (tests/conftest.py), the rest on the other.
+PYTEST := $(PY) -m pytest -x -q -n 2 --dist loadgroup
+
 test: install
-	$(PY) -m pytest -x -q
+	$(PYTEST)
 
 test-fast: install
-	$(PY) -m pytest -x -q -m "not slow and not ray"
+	$(PYTEST) -m "not slow and not ray"
 
 lint: install
 	$(PY) -m ruff check .

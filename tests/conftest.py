@@ -1,7 +1,9 @@
 """Shared fixtures: one local Ray instance per test session, started lazily; one torch thread for tiny nets.
 
 Every test that uses ``ray_session`` is marked ``ray`` here, so ``-m "not ray"`` leaves out every test that
-starts Ray through the fixture."""
+starts Ray through the fixture. Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) every ``ray``
+test goes to one worker, in turn, so Ray instances never compete with each other for the two CPUs; the other
+worker runs the rest."""
 from __future__ import annotations
 
 import os
@@ -16,6 +18,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if "ray_session" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.ray)
+        if item.get_closest_marker("ray") is not None:
+            item.add_marker(pytest.mark.xdist_group("ray"))
 
 
 @pytest.fixture(scope="session")

@@ -1,6 +1,7 @@
 """Run by tests/test_node_loss.py in a fresh process: a 4-node ray.cluster_utils.Cluster on loopback (a head
 without CPUs and three nodes), from which the node of a rollout worker and then the node of the learner are
 removed mid-run; prints one JSON line with what survived."""
+import faulthandler
 import json
 import os
 import sys
@@ -8,6 +9,7 @@ import time
 
 os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
 os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+faulthandler.dump_traceback_later(float(os.environ.get("NODE_LOSS_DUMP_S", "200")))  # where a stalled run waits
 
 import ray  # noqa: E402
 from ray._private.state import actors as actor_table  # noqa: E402
@@ -34,10 +36,19 @@ def remove(node_id: str) -> None:
     cluster.remove_node(node, allow_graceful=False)
 
 
+START = time.monotonic()
+
+
+def note(what: str) -> None:
+    """A timestamped progress line on stderr (the test shows it when the run fails)."""
+    print(f"[{time.monotonic() - START:6.1f} s] {what}", file=sys.stderr, flush=True)
+
+
 def train(backend, n: int) -> list[int]:
     versions = []
     for _ in range(n):
         versions.append(backend.train_step()["policy_version"])
+        note(f"update -> policy version {versions[-1]}")
         backend.broadcast()
     return versions
 
@@ -53,12 +64,17 @@ try:
         learner_node = node_of(backend.learner)
         victim = next(i for i, w in enumerate(backend.workers) if node_of(w) != learner_node)
         remove(node_of(backend.workers[victim]))
+        note(f"removed the node of rollout worker {victim}")
         t0 = time.monotonic()
         versions += train(backend, 3)
         out["worker_node_recovery_s"] = time.monotonic() - t0
         backend.state()
         cluster.add_node(num_cpus=2, node_ip_address="127.0.0.1")        # the cluster replaces the lost node
-        remove(node_of(backend.learner))
+        note("added a node")
+        learner_node = node_of(backend.learner)
+        out["workers_on_learners_node"] = sum(node_of(w) == learner_node for w in backend.workers)
+        remove(learner_node)
+        note("removed the learner's node")
         t0 = time.monotonic()
         versions += train(backend, 3)
         out.update(learner_node_recovery_s=time.monotonic() - t0, versions=versions, restarts=backend.restarts,

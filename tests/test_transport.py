@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 
 import msgpack
@@ -185,6 +186,32 @@ def test_full_queue_blocks_the_sender_instead_of_growing():
         while receiver.recv(500) is not None:
             taken += 1
         assert taken == sent  # nothing lost: what was queued arrives
+    finally:
+        sender.close()
+        receiver.close()
+
+
+def test_a_blocked_send_gives_up_when_interrupted_and_drops_only_that_fragment():
+    cfg = TransportConfig(sndhwm=1, rcvhwm=2, send_timeout_ms=60_000)
+    receiver = TrajectoryReceiver(config=cfg)
+    sender = TrajectorySender(receiver.endpoint, cfg)
+    big = make_fragment(t=64, m=16, obs_dim=256)  # ~2 MB: the queue fills after a few
+    leave = threading.Event()
+    try:
+        sizes, blocked_at = [], None
+        threading.Timer(1.0, leave.set).start()
+        for _ in range(50):
+            t0 = time.monotonic()
+            sizes.append(sender.send(big, interrupted=leave.is_set))
+            if sizes[-1] == 0:
+                blocked_at = time.monotonic() - t0
+                break
+        assert sizes[-1] == 0 and all(n > 0 for n in sizes[:-1]) and len(sizes) < 50
+        assert blocked_at is not None and blocked_at < 5.0      # far inside the 60 s send timeout
+        taken = 0
+        while receiver.recv(500) is not None:
+            taken += 1
+        assert taken == len(sizes) - 1                            # everything sent arrives, the dropped one not
     finally:
         sender.close()
         receiver.close()

@@ -166,6 +166,7 @@ class RayBackend:
         if not self._wait_alive(i, old_pid):
             self._bury(i)
             return
+        self.workers[i].connect.remote(self.endpoints[i])    # a new incarnation starts with its first endpoint
         self.workers[i].set_weights.remote(self._weights)
         self.runs[i] = self.workers[i].run.remote(seq_base=self.worker_restarts[i] * SEQ_STRIDE)
 

@@ -52,6 +52,7 @@ class RolloutWorker:
         self._grants = 0
         self.send_s = 0.0
         self.sample_s = 0.0
+        self.dropped = 0
 
     def set_weights(self, payload: tuple[int, dict[str, np.ndarray]]) -> None:
         """Stage ``(version, weights)``; the sampling loop adopts them before its next fragment."""
@@ -82,12 +83,19 @@ class RolloutWorker:
             t0 = time.perf_counter()
             fragment = self.sampler.sample()
             t1 = time.perf_counter()
-            self.sender.send(fragment)
+            delivered = self.sender.send(fragment, interrupted=self._must_leave) > 0
             self.send_s += time.perf_counter() - t1
             self.sample_s += t1 - t0
+            if not delivered:       # waited on a learner that is gone or a stop: the fragment goes nowhere
+                self.dropped += 1
+                continue
             sent += 1
             self._sent += 1
         return self.stats()
+
+    def _must_leave(self) -> bool:
+        """A blocked send gives up: a new learner endpoint is waiting, or the loop was asked to stop."""
+        return self._pending_endpoint is not None or self._stop.is_set()
 
     def _may_send(self, sent: int) -> bool:
         """Credit rule: at most ``fragments_per_version`` per version, ``lookahead`` versions ahead.
@@ -102,12 +110,13 @@ class RolloutWorker:
         versions = self.sampler.policy_version - self._first_version + 1 + self.lookahead + self._grants
         return sent < self.fragments_per_version * versions
 
-    def connect(self, endpoint: Endpoint, version: int) -> None:
-        """Send to a new learner (a restarted one) from the next fragment on; the credit rule starts again at
-        ``version``, the restored learner's."""
+    def connect(self, endpoint: Endpoint, version: int | None = None) -> None:
+        """Send to ``endpoint`` (a restarted learner's) from the next fragment on, giving up a send blocked on the
+        old one; with ``version`` (the restored learner's) the credit rule starts again there."""
         with self._lock:
             self._pending_endpoint = endpoint
-            self._first_version, self._sent, self._grants = version, 0, 0
+            if version is not None:
+                self._first_version, self._sent, self._grants = version, 0, 0
         self._new_weights.set()
 
     def grant(self) -> None:
@@ -121,9 +130,9 @@ class RolloutWorker:
         self._new_weights.set()
 
     def stats(self) -> dict[str, Any]:
-        """Steps sampled, seconds sampling and sending, whether this incarnation is a restart."""
+        """Steps sampled, seconds sampling and sending, fragments given up, whether this incarnation is a restart."""
         return {"steps": self.sampler.steps, "sample_s": self.sample_s, "send_s": self.send_s,
-                "restarted": self.restarted, "policy_version": self.sampler.policy_version}
+                "dropped": self.dropped, "restarted": self.restarted, "policy_version": self.sampler.policy_version}
 
     def stop(self) -> None:
         """Ask the loop to finish after the current fragment."""

@@ -10,6 +10,7 @@ rejected, counted by reason, and logged once per reason.
 from __future__ import annotations
 
 import logging
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -91,6 +92,9 @@ class TrajectorySender:
     """PUSH socket of one rollout worker, connected to the learner's endpoint (a plain address string connects
     without Curve: a receiver with Curve refuses it)."""
 
+    POLL_MS = 100
+    """How often a blocked send checks whether it should give up (a new learner endpoint, a stop)."""
+
     def __init__(self, endpoint: Endpoint | str, config: TransportConfig = TransportConfig()) -> None:
         endpoint = Endpoint(endpoint) if isinstance(endpoint, str) else endpoint
         self._ctx = zmq.Context.instance()
@@ -101,16 +105,28 @@ class TrajectorySender:
         curve_client(self._sock, endpoint)
         self._sock.connect(endpoint.address)
         self.endpoint = endpoint
+        self._timeout_s = config.send_timeout_ms / 1000
 
-    def send(self, fragment: Fragment) -> int:
-        """Send one fragment (blocks while the queue is full); returns the bytes sent."""
-        return self.send_message(fragment_message(fragment))
+    def send(self, fragment: Fragment, interrupted: Callable[[], bool] = lambda: False) -> int:
+        """Send one fragment (blocks while the queue is full); returns the bytes sent, or 0 when ``interrupted()``
+        turned true while it waited (the fragment is dropped)."""
+        return self.send_message(fragment_message(fragment), interrupted)
 
-    def send_message(self, message: Message) -> int:
-        """Send any wire message (blocks while the queue is full); returns the bytes sent."""
+    def send_message(self, message: Message, interrupted: Callable[[], bool] = lambda: False) -> int:
+        """Send any wire message, waiting while the queue is full: zmq.Again after ``send_timeout_ms``; 0 (not
+        sent) as soon as ``interrupted()`` is true, checked every ``POLL_MS`` while it waits."""
         frames = encode(message)
-        self._sock.send_multipart(frames, copy=False)
-        return sum(len(memoryview(f)) for f in frames)
+        deadline = time.monotonic() + self._timeout_s
+        while True:
+            try:
+                self._sock.send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
+                return sum(len(memoryview(f)) for f in frames)
+            except zmq.Again:
+                if interrupted():
+                    return 0
+                if time.monotonic() >= deadline:
+                    raise
+                self._sock.poll(self.POLL_MS, zmq.POLLOUT)
 
     def send_frames(self, frames: list) -> None:
         """Send raw frames as they are (used by fault-injection tests)."""
