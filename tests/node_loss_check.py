@@ -55,7 +55,8 @@ def train(backend, n: int) -> list[int]:
 
 try:
     _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "workers.step_timeout_s=1",
-                                                          "workers.learner_cpus=1", "workers.worker_cpus=1"])
+                                                          "workers.learner_cpus=1", "workers.worker_cpus=1",
+                                                          "workers.stall_timeout_s=60"])
     backend = make_backend(cfg, num_workers=2, serial=False, address=None)
     out = {}
     try:

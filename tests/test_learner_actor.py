@@ -14,7 +14,8 @@ from distirl.jobs.training import resolve_config
 
 @pytest.mark.ray
 def test_a_killed_learner_restarts_from_its_checkpoint_and_training_goes_on(ray_session):
-    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "workers.step_timeout_s=2"])
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "workers.step_timeout_s=2",
+                                                          "workers.stall_timeout_s=40"])
     backend = make_backend(cfg, num_workers=2, serial=False, address=None)
     try:
         for _ in range(3):
@@ -34,6 +35,17 @@ def test_a_killed_learner_restarts_from_its_checkpoint_and_training_goes_on(ray_
         assert backend.learner_restarts == 1 and len(backend.recovery_s) == 1
         assert backend.endpoint.address != old_endpoint.address     # a new incarnation with new keys
         assert time.monotonic() - t0 < 120 and np.isfinite(backend.evaluate(1))
+        for w in backend.workers:                        # Ray rebuilds a worker from its first arguments: the
+            ray_session.kill(w, no_restart=False)        # first learner's endpoint, which is gone now
+        versions = [backend.train_step()["policy_version"]]
+        while backend.restarts < 2 and len(versions) < 10:     # what was in flight still arrives meanwhile
+            backend.broadcast()
+            versions.append(backend.train_step()["policy_version"])
+        for _ in range(3):                               # from the new incarnations only
+            backend.broadcast()
+            versions.append(backend.train_step()["policy_version"])
+        assert backend.restarts == 2 and versions == list(range(7, 7 + len(versions)))
+        assert all(s["restarted"] for s in backend.worker_stats())
     finally:
         backend.close()
 

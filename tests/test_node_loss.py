@@ -4,7 +4,6 @@ learner's loss an update or two late; the learner then resumes from the last che
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 
@@ -13,9 +12,6 @@ import pytest
 
 @pytest.mark.ray
 @pytest.mark.slow
-@pytest.mark.skipif(os.environ.get("DISTIRL_FAULT_TESTS") != "1",
-                    reason="four Ray nodes on two cores: 2 of 9 runs stalled here (under study); "
-                           "run with DISTIRL_FAULT_TESTS=1")
 def test_losing_a_workers_node_then_the_learners_node():
     out = subprocess.run([sys.executable, "tests/node_loss_check.py"], capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-3000:]
