@@ -4,7 +4,9 @@ medians over seeds, and one learning-curve plot per group with expert and random
 Reads each folder's metrics.csv and config.yaml (so it also covers runs stopped before they wrote
 summary.json); expert and random returns come from the demonstration file the run used.
 Usage: ``python -m bench.imitation_report --group gail-hopper runs/gail-hopper runs/gail-hopper-s1 ...
-[--group NAME DIR ...] [--out bench/figures]``; the last line printed is one JSON object.
+[--group NAME DIR ...] [--out bench/figures] [--combined NAME]``; ``--combined`` also draws every group in one
+figure, a panel per environment (a group without env steps, such as BC, as a line at its median score). The last
+line printed is one JSON object.
 """
 from __future__ import annotations
 
@@ -33,8 +35,8 @@ def run_figures(folder: Path) -> dict[str, Any]:
     scores = [(s, normalized_score(e, rand, expert), w) for s, e, w in evals]
     first = next(((s, w) for s, sc, w in scores if sc >= 0.9), (None, None))
     last_steps = [sc for s, sc, _ in scores if s >= scores[-1][0] * 0.8] if scores else []
-    return {"folder": str(folder), "job": cfg["job"], "algorithm": cfg["learner"]["algorithm"],
-            "seed": cfg["run"]["seed"],
+    return {"folder": str(folder), "job": cfg["job"], "algorithm": cfg.get("learner", {}).get("algorithm", cfg["job"]),
+            "seed": cfg["run"]["seed"], "env_id": cfg["env"]["id"],
             "expert_return": expert, "random_return": rand, "env_steps": scores[-1][0] if scores else 0,
             "steps_to_0.9": first[0], "wall_s_to_0.9": first[1],
             "best_score": max(sc for _, sc, _ in scores) if scores else None,
@@ -72,6 +74,43 @@ def plot_group(name: str, runs: list[dict[str, Any]], out: Path) -> Path:
     return path
 
 
+def plot_combined(name: str, groups: dict[str, list[dict[str, Any]]], out: Path) -> Path:
+    """Every group in one figure, a panel per environment: each seed's curve in its group's colour; a group whose
+    runs took no env steps (behavioural cloning) as a dashed line at its median score."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = sorted({r["env_id"] for runs in groups.values() for r in runs})
+    fig, axes = plt.subplots(1, len(envs), figsize=(6 * len(envs), 4), squeeze=False)
+    colours = {g: f"C{i}" for i, g in enumerate(groups)}
+    for ax, env in zip(axes[0], envs):
+        for group, runs in groups.items():
+            mine = [r for r in runs if r["env_id"] == env]
+            if not mine:
+                continue
+            if all(r["env_steps"] == 0 for r in mine):
+                score = statistics.median(r["best_score"] for r in mine)
+                ax.axhline(score, ls="--", c=colours[group], label=f"{group} ({score:.2f}, no env steps)")
+                continue
+            for i, r in enumerate(mine):
+                xs, ys = zip(*r["curve"]) if r["curve"] else ((), ())
+                ax.plot(xs, ys, c=colours[group], lw=1, alpha=0.8, label=group if i == 0 else None)
+        ax.axhline(1.0, ls=":", c="grey", lw=1)
+        ax.axhline(0.9, ls="-.", c="green", lw=0.8)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("normalised score")
+        ax.set_title(env)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def median_or_none(values: list[Any]) -> Any:
     """Median of the values, counting a run that never got there as infinitely late (None if most did not)."""
     vals = sorted(math.inf if v is None else v for v in values)
@@ -79,22 +118,30 @@ def median_or_none(values: list[Any]) -> Any:
     return None if m is None or math.isinf(m) else m
 
 
+def report(group_args: list[list[str]], out: Path, combined: str = "") -> dict[str, Any]:
+    """Figures of each ``[name, dir, dir, ...]`` group and its plot (and the combined plot when named)."""
+    figures: dict[str, Any] = {}
+    groups = {name: [run_figures(Path(d)) for d in dirs] for name, *dirs in group_args}
+    for name, runs in groups.items():
+        plot = plot_group(name, runs, out)
+        figures[name] = {"seeds": len(runs), "plot": str(plot),
+                         "median_steps_to_0.9": median_or_none([r["steps_to_0.9"] for r in runs]),
+                         "median_wall_s_to_0.9": median_or_none([r["wall_s_to_0.9"] for r in runs]),
+                         "median_best_score": statistics.median(r["best_score"] for r in runs),
+                         "median_mean_score_last_20pct": statistics.median(r["mean_score_last_20pct"] for r in runs),
+                         "runs": [{k: v for k, v in r.items() if k != "curve"} for r in runs]}
+    if combined:
+        figures["combined_plot"] = str(plot_combined(combined, groups, out))
+    return figures
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--group", nargs="+", action="append", required=True, metavar="NAME_THEN_DIRS")
     p.add_argument("--out", default="bench/figures")
+    p.add_argument("--combined", default="", help="also draw every group in one figure of this name")
     args = p.parse_args()
-    report = {}
-    for name, *dirs in args.group:
-        runs = [run_figures(Path(d)) for d in dirs]
-        plot = plot_group(name, runs, Path(args.out))
-        report[name] = {"seeds": len(runs), "plot": str(plot),
-                        "median_steps_to_0.9": median_or_none([r["steps_to_0.9"] for r in runs]),
-                        "median_wall_s_to_0.9": median_or_none([r["wall_s_to_0.9"] for r in runs]),
-                        "median_best_score": statistics.median(r["best_score"] for r in runs),
-                        "median_mean_score_last_20pct": statistics.median(r["mean_score_last_20pct"] for r in runs),
-                        "runs": [{k: v for k, v in r.items() if k != "curve"} for r in runs]}
-    print(json.dumps(report))
+    print(json.dumps(report(args.group, Path(args.out), args.combined)))
 
 
 if __name__ == "__main__":
