@@ -62,10 +62,21 @@ def plot_group(name: str, runs: list[dict[str, Any]], out: Path) -> Path:
     x0 = min((r["curve"][0][0] for r in runs if r["curve"]), default=0)
     ax.annotate(f"expert {runs[0]['expert_return']:.0f}", (x0, 1.01), fontsize=8, color="grey")
     ax.annotate(f"random {runs[0]['random_return']:.0f}", (x0, 0.02), fontsize=8, color="grey")
+    _label(ax, name)
+    ax.legend()
+    return _save(fig, out, name)
+
+
+def _label(ax: Any, title: str) -> None:
     ax.set_xlabel("environment steps")
     ax.set_ylabel("normalised score")
-    ax.set_title(name)
-    ax.legend()
+    ax.set_title(title)
+
+
+def _save(fig: Any, out: Path, name: str) -> Path:
+    """Write ``fig`` to ``out/name.png`` and close it."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{name}.png"
@@ -99,16 +110,9 @@ def plot_combined(name: str, groups: dict[str, list[dict[str, Any]]], out: Path)
                 ax.plot(xs, ys, c=colours[group], lw=1, alpha=0.8, label=group if i == 0 else None)
         ax.axhline(1.0, ls=":", c="grey", lw=1)
         ax.axhline(0.9, ls="-.", c="green", lw=0.8)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("normalised score")
-        ax.set_title(env)
+        _label(ax, env)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{name}.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, out, name)
 
 
 def median_or_none(values: list[Any]) -> Any:
