@@ -167,3 +167,24 @@ def test_dac_imitates_inverted_pendulum_from_four_subsampled_trajectories(tmp_pa
     s = json.loads((tmp_path / "dac-invertedpendulum" / "summary.json").read_text())
     assert s["demo_transitions"] == 4 * 1000 and 190 <= s["expert_transitions"] <= 210
     assert s["best_normalized_score"] >= 0.9, s
+
+
+@pytest.mark.parametrize("rows,steps", [(0, 2), (120, 4)])
+def test_dac_discriminator_trains_on_sac_reward_rows_of_replay(one_torch_thread, rows, steps):
+    sets = ["sac.learning_starts=0", "sac.batch_size=16", "learner.train_batch_size=50", "gail.minibatch_size=32",
+            f"sac.reward_rows={rows}"]
+    _, cfg = resolve_config("configs/dac_invertedpendulum.yaml", sets)
+    factory = lambda: im.make_reward_learner("dac", obs_dim=4, act_dim=1, discrete=False, config=cfg.gail,  # noqa: E731
+                                             schedule=cfg.adversarial, expert=pendulum_expert(), seed=0)
+    learner = make_learner(**backend_kwargs(cfg, 1, dict(reward_learner=factory))[0])
+    inner, sizes = learner.reward_learner.inner, []
+    step = inner.train_step
+
+    def counted(policy, expert, weight=1.0):
+        sizes.append(len(policy))
+        return step(policy, expert, weight)
+
+    inner.train_step = counted
+    learner.add(one_env_fragment([1.0] * 50, [False] * 50, [False] * 50))
+    learner.update()
+    assert len(sizes) == steps and sum(sizes) == (rows or 50) and max(sizes) == 32   # minibatches of 32 over them

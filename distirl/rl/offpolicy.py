@@ -100,9 +100,9 @@ class OffPolicyLearner:
         return {f: torch.from_numpy(b[f]).to(self.device) for f in FIELDS}
 
     def train_reward_learner(self) -> dict[str, float]:
-        """One schedule of the reward learner on a uniform replay sample of ``learner.train_batch_size`` rows
-        against the expert data (DAC's discriminator step)."""
-        b = self.buffer.sample(self.config.train_batch_size, self.rng)
+        """One schedule of the reward learner on a uniform replay sample of ``sac.reward_rows`` rows (0:
+        ``learner.train_batch_size``) against the expert data (DAC's discriminator step)."""
+        b = self.buffer.sample(self.sac_config.reward_rows or self.config.train_batch_size, self.rng)
         batch = Transitions(obs=b["obs"], actions=b["actions"], next_obs=b["next_obs"], done=b["terminated"] > 0.5)
         if self.augment is None:
             return self.reward_learner.update(batch, None)

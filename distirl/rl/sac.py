@@ -43,12 +43,18 @@ class SACConfig:
     checkpoint_buffer: bool = True
     """Checkpoints hold the replay buffer (a resumed run continues with its data); False keeps them small and a
     resumed run refills the buffer from scratch."""
+    reward_rows: int = 0
+    """Replay rows drawn (uniformly) as the policy batch of each reward-learner schedule, one per policy version
+    (DAC's discriminator: one pass of ``gail.minibatch_size`` steps over them); 0: ``learner.train_batch_size``.
+    The DAC reference's one discriminator step of 100 per env step is ``100 * learner.train_batch_size`` here."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.gamma <= 1.0 or not 0.0 < self.tau <= 1.0:
             raise ValueError(f"sac.gamma and sac.tau must be in (0, 1], got {self.gamma}, {self.tau}")
         if self.lr <= 0 or self.init_alpha <= 0 or self.updates_per_step <= 0:
             raise ValueError("sac.lr, sac.init_alpha and sac.updates_per_step must be > 0")
+        if self.reward_rows < 0:
+            raise ValueError(f"sac.reward_rows must be >= 0, got {self.reward_rows}")
         if self.batch_size < 1 or self.buffer_size < self.batch_size or self.learning_starts < 0:
             raise ValueError(f"sac.batch_size ({self.batch_size}) must be >= 1 and at most sac.buffer_size "
                              f"({self.buffer_size}); sac.learning_starts must be >= 0")
