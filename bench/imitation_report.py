@@ -4,8 +4,8 @@ medians over seeds, and one learning-curve plot per group with expert and random
 Reads each folder's metrics.csv and config.yaml (so it also covers runs stopped before they wrote
 summary.json); expert and random returns come from the demonstration file the run used.
 Usage: ``python -m bench.imitation_report --group gail-hopper runs/gail-hopper runs/gail-hopper-s1 ...
-[--group NAME DIR ...] [--out bench/figures] [--combined NAME]``; ``--combined`` also draws every group in one
-figure, a panel per environment (a group without env steps, such as BC, as a line at its median score). The last
+[--group NAME DIR ...] [--out bench/figures] [--combined NAME]``; ``--combined`` draws every group in one figure
+instead, a panel per environment (a group without env steps, such as BC, as a line at its median score). The last
 line printed is one JSON object.
 """
 from __future__ import annotations
@@ -109,7 +109,7 @@ def plot_combined(name: str, groups: dict[str, list[dict[str, Any]]], out: Path)
                 xs, ys = zip(*r["curve"]) if r["curve"] else ((), ())
                 ax.plot(xs, ys, c=colours[group], lw=1, alpha=0.8, label=group if i == 0 else None)
         ax.axhline(1.0, ls=":", c="grey", lw=1)
-        ax.axhline(0.9, ls="-.", c="green", lw=0.8)
+        ax.axhline(0.9, ls="-.", c="black", lw=0.6)
         _label(ax, env)
         ax.legend(fontsize=8)
     return _save(fig, out, name)
@@ -123,12 +123,12 @@ def median_or_none(values: list[Any]) -> Any:
 
 
 def report(group_args: list[list[str]], out: Path, combined: str = "") -> dict[str, Any]:
-    """Figures of each ``[name, dir, dir, ...]`` group and its plot (and the combined plot when named)."""
+    """Figures of each ``[name, dir, dir, ...]`` group and its plot, or, when ``combined`` names one, a single
+    plot of every group (whose groups may then span environments)."""
     figures: dict[str, Any] = {}
     groups = {name: [run_figures(Path(d)) for d in dirs] for name, *dirs in group_args}
     for name, runs in groups.items():
-        plot = plot_group(name, runs, out)
-        figures[name] = {"seeds": len(runs), "plot": str(plot),
+        figures[name] = {"seeds": len(runs), "plot": None if combined else str(plot_group(name, runs, out)),
                          "median_steps_to_0.9": median_or_none([r["steps_to_0.9"] for r in runs]),
                          "median_wall_s_to_0.9": median_or_none([r["wall_s_to_0.9"] for r in runs]),
                          "median_best_score": statistics.median(r["best_score"] for r in runs),
@@ -143,7 +143,7 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--group", nargs="+", action="append", required=True, metavar="NAME_THEN_DIRS")
     p.add_argument("--out", default="bench/figures")
-    p.add_argument("--combined", default="", help="also draw every group in one figure of this name")
+    p.add_argument("--combined", default="", help="draw every group in one figure of this name instead")
     args = p.parse_args()
     print(json.dumps(report(args.group, Path(args.out), args.combined)))
 

@@ -40,7 +40,8 @@ def test_scores_steps_and_medians_over_seeds(tmp_path):
             _run(tmp_path / "g1", "gail", 1, [0.2, 0.92, 0.99, 0.97], 1000),
             _run(tmp_path / "g2", "gail", 2, [0.1, 0.2, 0.3, 0.4], 1000)]       # never reaches 0.9
     bc = [_run(tmp_path / "b0", "bc", 0, [0.3], 0), _run(tmp_path / "b1", "bc", 1, [0.5], 0)]
-    out = report([["gail", *map(str, gail)], ["bc", *map(str, bc)]], tmp_path / "figs", combined="regime")
+    groups = [["gail", *map(str, gail)], ["bc", *map(str, bc)]]
+    out = report(groups, tmp_path / "figs", combined="regime")
     runs = out["gail"]["runs"]
     assert {r["algorithm"] for r in runs} == {"ppo"} and {r["algorithm"] for r in out["bc"]["runs"]} == {"bc"}
     assert [r["steps_to_0.9"] for r in runs] == [3000, 2000, None]
@@ -50,8 +51,10 @@ def test_scores_steps_and_medians_over_seeds(tmp_path):
     assert out["gail"]["median_steps_to_0.9"] == 3000 and out["gail"]["median_best_score"] == pytest.approx(0.95)
     assert runs[0]["mean_score_last_20pct"] == pytest.approx(0.8)            # the evaluations at >= 80 % of 4000
     assert out["bc"]["median_best_score"] == pytest.approx(0.4) and out["bc"]["runs"][0]["env_steps"] == 0
-    for plot in (out["gail"]["plot"], out["bc"]["plot"], out["combined_plot"]):
-        assert Path(plot).stat().st_size > 1000
+    assert out["gail"]["plot"] is None and Path(out["combined_plot"]).stat().st_size > 1000
+    alone = report(groups, tmp_path / "each")                   # without --combined: a plot per group
+    assert sorted(p.name for p in (tmp_path / "each").iterdir()) == ["bc.png", "gail.png"]
+    assert alone["gail"]["median_steps_to_0.9"] == 3000 and "combined_plot" not in alone
 
 
 def test_a_median_of_seeds_that_mostly_never_got_there_is_none():
