@@ -64,7 +64,7 @@ def plot_group(name: str, runs: list[dict[str, Any]], out: Path) -> Path:
     ax.annotate(f"random {runs[0]['random_return']:.0f}", (x0, 0.02), fontsize=8, color="grey")
     _label(ax, name)
     ax.legend()
-    return _save(fig, out, name)
+    return save_figure(fig, out / f"{name}.png")
 
 
 def _label(ax: Any, title: str) -> None:
@@ -73,13 +73,12 @@ def _label(ax: Any, title: str) -> None:
     ax.set_title(title)
 
 
-def _save(fig: Any, out: Path, name: str) -> Path:
-    """Write ``fig`` to ``out/name.png`` and close it."""
+def save_figure(fig: Any, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (its folder made if needed) and close it."""
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{name}.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
@@ -112,7 +111,7 @@ def plot_combined(name: str, groups: dict[str, list[dict[str, Any]]], out: Path)
         ax.axhline(0.9, ls="-.", c="black", lw=0.6)
         _label(ax, env)
         ax.legend(fontsize=8)
-    return _save(fig, out, name)
+    return save_figure(fig, out / f"{name}.png")
 
 
 def median_or_none(values: list[Any]) -> Any:

@@ -15,7 +15,7 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-from bench.imitation_report import median_or_none
+from bench.imitation_report import median_or_none, save_figure
 
 Curve = list[tuple[int, float, float]]
 """(env steps, evaluation return, seconds of training) per evaluation."""
@@ -69,11 +69,7 @@ def plot(sides: dict[str, dict[str, Curve]], target: float, path: Path) -> Path:
     ax.set_xlabel("environment steps")
     ax.set_ylabel("evaluation return")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def report(ours: list[str], sb3: list[str], target: float, out: Path) -> dict[str, Any]:

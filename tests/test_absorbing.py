@@ -138,6 +138,8 @@ def test_dac_config_rules_name_the_setting():
         resolve_config("configs/dac_invertedpendulum.yaml", ["imitation.bc_warm_start=true"])
     with pytest.raises(ConfigError, match="imitation.subsample"):
         resolve_config("configs/dac_invertedpendulum.yaml", ["imitation.subsample=0"])
+    with pytest.raises(ConfigError, match="sac.reward_rows must be >= 0"):
+        resolve_config("configs/dac_invertedpendulum.yaml", ["sac.reward_rows=-1"])
     with pytest.raises(ConfigError, match="job: vail"):                  # dac's discriminator is GAIL's
         resolve_config("configs/dac_invertedpendulum.yaml", ["vail.lr=0.1"])
 
