@@ -1,10 +1,10 @@
 """Cost of imitation over plain RL: seconds per learner iteration on one fixed Hopper-v5 batch.
 
-PPO alone vs PPO + GAIL vs PPO + VAIL (and TRPO, TRPO + GAIL), at the settings of the shipped
-configs (batch 4096, PPO 10 epochs x minibatch 128; GAIL 2 and VAIL 3 discriminator passes with
-minibatch 512; 25 expert trajectories). Interleaved repetitions, median per variant, ratio to PPO
-measured in the same run. Usage: ``python -m bench.imitation_cost [--reps 5]``; the last line printed
-is one JSON object.
+PPO alone vs PPO + GAIL vs PPO + VAIL (and TRPO, TRPO + GAIL), at the settings of the shipped configs (batch 4096;
+PPO as ``configs/gail_hopper.yaml`` has it: 10 epochs x minibatch 128, its ``ppo.compile``; GAIL 2 and VAIL 3
+discriminator passes with minibatch 512; 25 expert trajectories). Interleaved repetitions, median per variant, ratio
+to PPO measured in the same run. Usage: ``python -m bench.imitation_cost [--reps 5]``; the last line printed is one
+JSON object.
 """
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ import json
 import statistics
 import time
 
+from distirl.config import REPO_ROOT, load_yaml
+from distirl.config import build as build_config
 from distirl.data.demos import load_demos
 from distirl.envs.make import EnvConfig, spaces_of
 from distirl.irl.adversarial import AdversarialConfig
@@ -39,7 +41,8 @@ def build(variant: str, env: EnvConfig, policy: PolicyConfig, expert) -> Learner
                                                       act_dim=act_space.shape[0], discrete=False, config=cfg,
                                                       schedule=schedule, expert=expert, seed=0))
     learner_cfg = LearnerConfig(algorithm=algo, train_batch_size=4096, max_policy_lag=10**9)
-    return Learner(env=env, policy=policy, ppo=PPOConfig(epochs=10, minibatch_size=128, vf_clip=0.0),
+    ppo = build_config(PPOConfig, load_yaml(REPO_ROOT / "configs/gail_hopper.yaml")["ppo"], prefix="ppo")
+    return Learner(env=env, policy=policy, ppo=ppo,
                    trpo=TRPOConfig(), learner=learner_cfg, **extra)
 
 

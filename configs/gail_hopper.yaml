@@ -3,6 +3,7 @@
 # this terminating task; the sign-neutral -logit form makes the policy end episodes early once D
 # wins). Discriminator: 100x100 tanh (seed), 2 passes per iteration, skipped while it already
 # classifies both sides above 0.8 (the seed's threshold, as a skip rather than a permanent stop).
+# The PPO loss runs compiled (ppo.compile: some 20 s of compiling at the start, eager where it fails).
 job: gail
 run:
   name: gail-hopper
@@ -29,6 +30,7 @@ ppo:
   clip: 0.2
   vf_clip: 0.0
   ent_coef: 0.001
+  compile: true        # torch.compile of the minibatch loss where it works here (eager otherwise)
 policy:
   hidden: [64, 64]
   activation: tanh

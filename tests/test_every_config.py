@@ -15,7 +15,7 @@ from distirl.runs import CONTRACT_KEYS
 CONFIGS = sorted((REPO_ROOT / "configs").glob("*.yaml"))
 
 POLICY = ["run.total_env_steps=1", "learner.train_batch_size=256", "env.num_envs=2", "rollout.fragment_length=64",
-          "eval.episodes=1", "eval.every_updates=1000"]
+          "eval.episodes=1", "eval.every_updates=1000", "ppo.compile=false"]   # tests/test_ppo_update.py compiles
 SMOKE = {
     "ppo": POLICY, "trpo": POLICY, "reinforce": POLICY, "gail": POLICY, "vail": POLICY, "airl": POLICY,
     "gcl_continuous": POLICY,

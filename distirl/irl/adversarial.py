@@ -165,15 +165,15 @@ class AdversarialRewardLearner(ABC):
         """Metrics of one pass from its mean step metrics and the evaluation after it."""
         return train | evaluation
 
-    def train_pass(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
+    def train_pass(self, policy: Transitions, expert: Transitions) -> list[dict[str, float]]:
         """One pass of minibatch steps over the policy batch, expert minibatches of equal size (in a group, each
-        member's share of both)."""
+        member's share of both); the metrics of each step."""
         steps = []
         for pi, ei in minibatches(len(policy), len(expert), self.minibatch_size, self.rng):
             share = my_rows(len(pi), self.collective)
             steps.append(self.train_step(policy.take(pi[share]), expert.take(ei[share]),
                                          (share.stop - share.start) / len(pi)))
-        return self.pass_metrics(mean_metrics(steps), self.evaluate(policy, expert))
+        return steps
 
     def expert_batch(self, log_prob: LogProbFn | None) -> Transitions:
         """The expert transitions, with the current policy's log-probabilities when they are needed."""
@@ -194,9 +194,10 @@ class AdversarialRewardLearner(ABC):
         if train and thr > 0 and not cfg.stop_permanent:
             train = not discriminator_wins(self.evaluate(batch, expert), thr)
         out: dict[str, float] = {}
-        if train:
+        if train:               # the metrics are those of the last pass: only it is evaluated
             for _ in range(cfg.disc_updates):
-                out = self.train_pass(batch, expert)
+                steps = self.train_pass(batch, expert)
+            out = self.pass_metrics(mean_metrics(steps), self.evaluate(batch, expert))
         else:
             out = self.evaluate(batch, expert)
         if train and thr > 0 and cfg.stop_permanent and discriminator_wins(out, thr):

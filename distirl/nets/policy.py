@@ -13,6 +13,8 @@ from torch.distributions import Categorical, Normal
 
 from distirl.nets.device import module_device, to_numpy
 
+HALF_LOG_2PI = 0.5 * float(np.log(2 * np.pi))
+
 
 @dataclass(frozen=True)
 class PolicyConfig:
@@ -66,6 +68,23 @@ class RunningMeanStd:
         self.mean = np.array(state["mean"], np.float64)
         self.var = np.array(state["var"], np.float64)
         self.count = float(state["count"])
+
+
+def gaussian_log_prob(mean: torch.Tensor, log_std: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """log N(a; mu, diag(sigma^2)) = sum_i [-(a_i - mu_i)^2 / (2 sigma_i^2) - log sigma_i - log(2 pi) / 2], (N,)."""
+    z = (actions - mean) * torch.exp(-log_std)
+    return (-0.5 * z.square() - log_std).sum(-1) - HALF_LOG_2PI * mean.shape[-1]
+
+
+def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+    """H(N(mu, diag(sigma^2))) = sum_i [log sigma_i + (1 + log(2 pi)) / 2], a scalar (the same for every mu)."""
+    return (log_std + 0.5 + HALF_LOG_2PI).sum()
+
+
+def categorical_log_prob_entropy(logits: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """log pi(a) and H(pi) = -sum_a pi(a) log pi(a) of softmax(logits), each (N,)."""
+    log_pi = torch.log_softmax(logits, -1)
+    return log_pi.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1), -(log_pi.exp() * log_pi).sum(-1)
 
 
 def mlp(sizes: list[int], activation: str, out_gain: float) -> nn.Sequential:
@@ -154,6 +173,14 @@ class ActorCritic(nn.Module):
         """Entropy of pi(.|s), summed over action dimensions for Gaussians."""
         ent = dist.entropy()
         return ent if self.discrete else ent.sum(-1)
+
+    def log_prob_entropy(self, x: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """log pi(a|s) and the entropy of pi(.|s), each (N,), in closed form (the same values as
+        :meth:`log_prob` and :meth:`entropy` of :meth:`distribution`, with fewer tensor operations: the PPO path)."""
+        out = self.actor(x)
+        if self.discrete:
+            return categorical_log_prob_entropy(out, actions)
+        return gaussian_log_prob(out, self.log_std, actions), gaussian_entropy(self.log_std).expand(len(out))
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
         """V(s) for normalised observations ``x``, shape (N,)."""
