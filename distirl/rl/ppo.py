@@ -82,9 +82,14 @@ def clipped_value_loss(values: torch.Tensor, old_values: torch.Tensor, returns: 
 
 def ppo_minibatch_loss(policy: ActorCritic, config: PPOConfig, x: torch.Tensor, actions: torch.Tensor,
                        old_log_probs: torch.Tensor, advantages: torch.Tensor, returns: torch.Tensor,
-                       old_values: torch.Tensor, rows: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """L = L^CLIP + c_v L^V - c_e H on this member's rows of a minibatch of ``rows`` rows (advantages already
-    standardised over the whole minibatch); also the detached metrics [L^CLIP, L^V, H, approx KL, clip fraction]."""
+                       old_values: torch.Tensor, share: slice) -> tuple[torch.Tensor, torch.Tensor]:
+    """L = L^CLIP + c_v L^V - c_e H on this member's ``share`` of a minibatch: ``advantages`` are the whole
+    minibatch's (standardised over all of it when ``config.normalize_advantages``), the other tensors this member's
+    rows; also the detached metrics [L^CLIP, L^V, H, approx KL, clip fraction]."""
+    rows = len(advantages)
+    if config.normalize_advantages:
+        advantages = standardize_advantages(advantages)
+    advantages = advantages[share]
     lp, ent_rows = policy.log_prob_entropy(x, actions)
     pl = clipped_surrogate_loss(lp, old_log_probs, advantages, config.clip, rows=rows)
     vl = clipped_value_loss(policy.value(x), old_values, returns, config.vf_clip, rows=rows)
@@ -134,13 +139,10 @@ class PPO:
             x_all, acts, old_lp, adv_all, ret, old_v = (c[order] for c in columns)
             for start in range(0, n, cfg.minibatch_size):
                 m = min(cfg.minibatch_size, n - start)
-                adv = adv_all[start:start + m]
-                if cfg.normalize_advantages:            # over the whole minibatch, which every member holds
-                    adv = standardize_advantages(adv)
-                share = my_rows(m, self.collective)
+                share = my_rows(m, self.collective)     # every member holds the whole minibatch's advantages
                 mine = slice(start + share.start, start + share.stop)
-                metrics = self.minibatch_gradients(params, x_all[mine], acts[mine], old_lp[mine], adv[share],
-                                                   ret[mine], old_v[mine], m)
+                metrics = self.minibatch_gradients(params, x_all[mine], acts[mine], old_lp[mine],
+                                                   adv_all[start:start + m], ret[mine], old_v[mine], share)
                 stats.append(reduce_gradients(params, self.collective, metrics.tolist()))
                 clip_grad_norm(params, cfg.max_grad_norm)
                 self.optimizer.step()
