@@ -170,10 +170,10 @@ class GAIL(AdversarialRewardLearner):
         return to_numpy(gail_reward(self.logits(obs, act), self.config.reward_form)).astype(np.float32)
 
     def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
-        """One BCE gradient step (plus the gradient penalty on the expert inputs when enabled)."""
-        lp = self.logits(policy.obs, policy.actions)
-        xe = self.inputs(expert.obs, expert.actions)
-        le = self.net(xe).squeeze(-1)
+        """One BCE gradient step (plus the gradient penalty on the expert inputs when enabled); D sees the policy
+        and the expert rows in one pass."""
+        xp, xe = self.inputs(policy.obs, policy.actions), self.inputs(expert.obs, expert.actions)
+        lp, le = self.net(torch.cat([xp, xe])).squeeze(-1).split([len(xp), len(xe)])
         loss = discriminator_loss(lp, le)
         extras: dict[str, torch.Tensor] = {}
         if self.config.grad_penalty > 0:
