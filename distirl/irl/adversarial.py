@@ -118,6 +118,8 @@ class AdversarialRewardLearner(ABC):
         self.rng = np.random.default_rng(seed)
         self.reward_scale = RunningScale()
         self.active = True          # False once the permanent stop rule has fired
+        self.d_steps = 0            # gradient steps taken: the discriminator changes only with them
+        self._expert_memo: tuple[Transitions, int, torch.Tensor] | None = None
 
     @abstractmethod
     def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
@@ -159,6 +161,7 @@ class AdversarialRewardLearner(ABC):
         values = [weight * float(torch.as_tensor(v).detach()) for v in (loss, *extras.values())]
         summed = reduce_gradients(params, self.collective, values)
         optimizer.step()
+        self.d_steps += 1
         return dict(zip(["disc_loss", *extras], summed))
 
     def pass_metrics(self, train: dict[str, float], evaluation: dict[str, float]) -> dict[str, float]:
@@ -191,15 +194,16 @@ class AdversarialRewardLearner(ABC):
         expert = self.expert_batch(log_prob)
         cfg, thr = self.schedule, self.schedule.stop_accuracy
         train = self.active and cfg.disc_updates > 0
+        before = None
         if train and thr > 0 and not cfg.stop_permanent:
-            train = not discriminator_wins(self.evaluate(batch, expert), thr)
-        out: dict[str, float] = {}
+            before = self.evaluate(batch, expert)
+            train = not discriminator_wins(before, thr)
         if train:               # the metrics are those of the last pass: only it is evaluated
             for _ in range(cfg.disc_updates):
                 steps = self.train_pass(batch, expert)
             out = self.pass_metrics(mean_metrics(steps), self.evaluate(batch, expert))
         else:
-            out = self.evaluate(batch, expert)
+            out = before if before is not None else self.evaluate(batch, expert)
         if train and thr > 0 and cfg.stop_permanent and discriminator_wins(out, thr):
             self.active = False
         out["disc_trained"] = float(train)
@@ -224,6 +228,17 @@ class AdversarialRewardLearner(ABC):
         of the rows (:func:`~distirl.nets.collective.gather_rows`); a float32 CPU tensor."""
         return torch.from_numpy(gather_rows(lambda r: to_numpy(fn(t.take(r))), len(t), self.collective))
 
+    def expert_rows(self, fn: Callable[[Transitions], torch.Tensor], expert: Transitions) -> torch.Tensor:
+        """:meth:`over_rows` of ``fn`` on the ``expert`` transitions, remembered until the discriminator takes a step
+        (an accuracy evaluation's expert half is the same at the next update's stop-rule check while D rests).
+        ``fn`` must be the subclass's one evaluation function."""
+        memo = self._expert_memo
+        if memo is not None and memo[0] is expert and memo[1] == self.d_steps:
+            return memo[2]
+        out = self.over_rows(fn, expert)
+        self._expert_memo = (expert, self.d_steps, out)
+        return out
+
     def state(self) -> dict[str, Any]:
         """Checkpointable state: networks, reward scale, whether the stop rule has fired, the minibatch RNG."""
         return self.network_state() | {"reward_scale": vars(self.reward_scale).copy(), "active": self.active,
@@ -232,6 +247,7 @@ class AdversarialRewardLearner(ABC):
     def load_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state`."""
         self.load_network_state(state)
+        self._expert_memo = None
         vars(self.reward_scale).update(state["reward_scale"])
         self.active = bool(state.get("active", True))
         if "rng" in state:                  # the minibatch order (older checkpoints lack it)

@@ -131,7 +131,7 @@ class AIRL(AdversarialRewardLearner):
     @torch.no_grad()
     def evaluate(self, policy: Transitions, expert: Transitions) -> dict[str, float]:
         """Expert accuracy = P(D > 0.5 on expert), policy accuracy = P(D < 0.5 on policy)."""
-        return {"expert_acc": float((self.over_rows(self.logits, expert) > 0).float().mean()),
+        return {"expert_acc": float((self.expert_rows(self.logits, expert) > 0).float().mean()),
                 "policy_acc": float((self.over_rows(self.logits, policy) < 0).float().mean())}
 
     def network_state(self) -> dict[str, Any]:

@@ -188,7 +188,7 @@ class GAIL(AdversarialRewardLearner):
         """Expert and policy accuracies of the current D."""
         def logits(t: Transitions) -> torch.Tensor:
             return self.logits(t.obs, t.actions)
-        ea, pa = accuracies(self.over_rows(logits, policy), self.over_rows(logits, expert))
+        ea, pa = accuracies(self.over_rows(logits, policy), self.expert_rows(logits, expert))
         return {"expert_acc": ea, "policy_acc": pa}
 
     def network_state(self) -> dict[str, Any]:

@@ -158,7 +158,7 @@ class VAIL(AdversarialRewardLearner):
         def logit_and_kl(t: Transitions) -> torch.Tensor:
             logits, mu, logvar = self.net(self.inputs(t.obs, t.actions), sample=False)
             return torch.stack([logits, gaussian_kl_standard(mu, logvar)], -1)
-        p, e = self.over_rows(logit_and_kl, policy), self.over_rows(logit_and_kl, expert)
+        p, e = self.over_rows(logit_and_kl, policy), self.expert_rows(logit_and_kl, expert)
         ea, pa = accuracies(p[:, 0], e[:, 0])
         kl = 0.5 * (p[:, 1].mean() + e[:, 1].mean())
         return {"expert_acc": ea, "policy_acc": pa, "kl": float(kl), "beta": self.beta}
