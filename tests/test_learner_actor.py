@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+import ray
 
 from distirl.actors.runner import make_backend
 from distirl.jobs.training import resolve_config
@@ -46,6 +47,35 @@ def test_a_killed_learner_restarts_from_its_checkpoint_and_training_goes_on(ray_
             versions.append(backend.train_step()["policy_version"])
         assert backend.restarts == 2 and versions == list(range(7, 7 + len(versions)))
         assert all(s["restarted"] for s in backend.worker_stats())
+    finally:
+        backend.close()
+
+
+@pytest.mark.ray
+def test_a_learner_that_ray_restarted_between_two_calls_is_recovered(ray_session):
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "workers.step_timeout_s=2",
+                                                          "workers.stall_timeout_s=40"])
+    backend = make_backend(cfg, num_workers=2, serial=False, address=None)
+    try:
+        for _ in range(2):
+            backend.train_step()
+            backend.broadcast()
+        backend.state()                                   # checkpoint at policy version 2
+        old_pid = ray.get(backend.learner.ping.remote())
+        ray_session.kill(backend.learner, no_restart=False)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:                # wait until Ray has restarted it: no call of the run's
+            try:                                          # fails, so only the process id tells
+                if ray.get(backend.learner.ping.remote(), timeout=5) != old_pid:
+                    break
+            except (ray.exceptions.RayActorError, ray.exceptions.GetTimeoutError):
+                pass
+            time.sleep(0.2)
+        versions = []
+        for _ in range(2):
+            versions.append(backend.train_step()["policy_version"])
+            backend.broadcast()
+        assert versions == [3, 4] and backend.learner_restarts == 1       # from the checkpoint, workers reconnected
     finally:
         backend.close()
 

@@ -104,6 +104,10 @@ class LearnerGroup:
         """Collect a global batch over the members' sockets and update on every member; None when ``timeout_s``
         passed without one (or a member was lost and the group recovered)."""
         deadline = time.monotonic() + timeout_s
+        if self._restarted_unseen():        # Ray restarted a member between two calls: nothing failed, yet its
+            self.recover()                  # state is gone and the workers push to its old socket
+            self._pending = 0
+            return None
         try:
             while True:
                 want = math.ceil(max(0, self.batch - self._pending) / self.size)
@@ -119,6 +123,13 @@ class LearnerGroup:
         except MemberLost:
             self._pending = 0
             return None
+
+    def _restarted_unseen(self) -> bool:
+        """True when a member's process is not the one the group last formed with (or it does not answer)."""
+        try:
+            return ray.get([m.ping.remote() for m in self.members]) != list(self.pids)
+        except RayActorError:
+            return True
 
     def _merge(self, lead: dict[str, Any], each: list[dict[str, Any]]) -> dict[str, Any]:
         """Member 0's metrics with the per-socket counters summed over the group."""
