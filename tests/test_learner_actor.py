@@ -13,26 +13,38 @@ from distirl.actors.runner import make_backend
 from distirl.jobs.training import resolve_config
 
 
-@pytest.mark.ray
-def test_a_killed_learner_restarts_from_its_checkpoint_and_training_goes_on(ray_session):
+def _train(backend, updates: int) -> list[int]:
+    """``updates`` learner updates, each broadcast; their policy versions."""
+    versions = []
+    for _ in range(updates):
+        versions.append(backend.train_step()["policy_version"])
+        backend.broadcast()
+    return versions
+
+
+def _checkpointed_backend(updates: int):
+    """A 2-worker CartPole PPO run after ``updates`` updates, checkpointed."""
     _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "workers.step_timeout_s=2",
                                                           "workers.stall_timeout_s=40"])
     backend = make_backend(cfg, num_workers=2, serial=False, address=None)
     try:
-        for _ in range(3):
-            backend.train_step()
-            backend.broadcast()
-        backend.state()                                   # checkpoint at policy version 3
-        assert backend.train_step()["policy_version"] == 4
-        backend.broadcast()
+        _train(backend, updates)
+        backend.state()
+    except BaseException:
+        backend.close()
+        raise
+    return backend
+
+
+@pytest.mark.ray
+def test_a_killed_learner_restarts_from_its_checkpoint_and_training_goes_on(ray_session):
+    backend = _checkpointed_backend(3)                    # checkpoint at policy version 3
+    try:
+        assert _train(backend, 1) == [4]
         old_endpoint = backend.endpoint
         ray_session.kill(backend.learner, no_restart=False)
         t0 = time.monotonic()
-        versions = []
-        for _ in range(3):
-            versions.append(backend.train_step()["policy_version"])
-            backend.broadcast()
-        assert versions == [4, 5, 6]                     # from the checkpoint's version 3, not from scratch
+        assert _train(backend, 3) == [4, 5, 6]                     # from the checkpoint's version 3, not from scratch
         assert backend.learner_restarts == 1 and len(backend.recovery_s) == 1
         assert backend.endpoint.address != old_endpoint.address     # a new incarnation with new keys
         assert time.monotonic() - t0 < 120 and np.isfinite(backend.evaluate(1))
@@ -53,14 +65,8 @@ def test_a_killed_learner_restarts_from_its_checkpoint_and_training_goes_on(ray_
 
 @pytest.mark.ray
 def test_a_learner_that_ray_restarted_between_two_calls_is_recovered(ray_session):
-    _, cfg = resolve_config("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "workers.step_timeout_s=2",
-                                                          "workers.stall_timeout_s=40"])
-    backend = make_backend(cfg, num_workers=2, serial=False, address=None)
+    backend = _checkpointed_backend(2)                    # checkpoint at policy version 2
     try:
-        for _ in range(2):
-            backend.train_step()
-            backend.broadcast()
-        backend.state()                                   # checkpoint at policy version 2
         old_pid = ray.get(backend.learner.ping.remote())
         ray_session.kill(backend.learner, no_restart=False)
         deadline = time.monotonic() + 60
@@ -71,11 +77,8 @@ def test_a_learner_that_ray_restarted_between_two_calls_is_recovered(ray_session
             except (ray.exceptions.RayActorError, ray.exceptions.GetTimeoutError):
                 pass
             time.sleep(0.2)
-        versions = []
-        for _ in range(2):
-            versions.append(backend.train_step()["policy_version"])
-            backend.broadcast()
-        assert versions == [3, 4] and backend.learner_restarts == 1       # from the checkpoint, workers reconnected
+        assert _train(backend, 2) == [3, 4] and backend.learner_restarts == 1   # from the checkpoint, reconnected
+        assert len(backend.recovery_s) == 1
     finally:
         backend.close()
 
