@@ -14,6 +14,7 @@ from distirl.irl.maxent import maxent_objective_and_svf
 from distirl.irl.problem import IRLProblem
 from distirl.irl.result import IRLResult
 from distirl.irl.tabular_demos import empirical_svf
+from distirl.nets.activations import activation as make_activation
 from distirl.nets.optim import adam
 
 
@@ -53,11 +54,10 @@ class DeepMaxEntConfig:
 
 def reward_mlp(n_in: int, hidden: tuple[int, ...], activation: str) -> nn.Module:
     """MLP from features to a scalar reward."""
-    act = {"relu": nn.ReLU, "tanh": nn.Tanh}[activation]
     layers: list[nn.Module] = []
     width = n_in
     for h in hidden:
-        layers += [nn.Linear(width, h), act()]
+        layers += [nn.Linear(width, h), make_activation(activation)]
         width = h
     layers.append(nn.Linear(width, 1))
     return nn.Sequential(*layers)

@@ -25,6 +25,7 @@ from torch import nn
 
 from distirl.data.demos import Transitions
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner
+from distirl.nets.activations import activation as make_activation
 from distirl.nets.device import to_numpy
 from distirl.nets.optim import adam
 
@@ -61,13 +62,12 @@ class GAILConfig:
 
 def mlp(sizes: list[int], activation: str, out_scale: float = 0.1) -> nn.Sequential:
     """MLP whose last layer is scaled by ``out_scale`` with zero bias (as the seed initialises D)."""
-    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
         lin = nn.Linear(a, b)
         layers.append(lin)
         if i < len(sizes) - 2:
-            layers.append(act())
+            layers.append(make_activation(activation))
         else:
             with torch.no_grad():
                 lin.weight.mul_(out_scale)

@@ -32,6 +32,7 @@ from distirl.irl.gail import (
     gail_reward,
     mlp,
 )
+from distirl.nets.activations import activation as make_activation
 from distirl.nets.device import to_numpy
 from distirl.nets.optim import adam
 
@@ -90,7 +91,7 @@ class VDB(nn.Module):
 
     def __init__(self, in_dim: int, hidden: int, z_size: int) -> None:
         super().__init__()
-        self.body = nn.Sequential(nn.Linear(in_dim, hidden), nn.Tanh())
+        self.body = nn.Sequential(nn.Linear(in_dim, hidden), make_activation("tanh"))
         self.mu = nn.Linear(hidden, z_size)
         self.logvar = nn.Linear(hidden, z_size)
         self.head = mlp([z_size, hidden, 1], "tanh")

@@ -11,6 +11,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical, Normal
 
+from distirl.nets.activations import activation as make_activation
 from distirl.nets.device import module_device, to_numpy
 
 HALF_LOG_2PI = 0.5 * float(np.log(2 * np.pi))
@@ -89,7 +90,6 @@ def categorical_log_prob_entropy(logits: torch.Tensor, actions: torch.Tensor) ->
 
 def mlp(sizes: list[int], activation: str, out_gain: float) -> nn.Sequential:
     """Orthogonally initialised MLP; the last layer is scaled by ``out_gain``."""
-    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
         lin = nn.Linear(a, b)
@@ -98,7 +98,7 @@ def mlp(sizes: list[int], activation: str, out_gain: float) -> nn.Sequential:
         nn.init.zeros_(lin.bias)
         layers.append(lin)
         if not last:
-            layers.append(act())
+            layers.append(make_activation(activation))
     return nn.Sequential(*layers)
 
 

@@ -9,6 +9,7 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
+from distirl.nets.activations import activation as make_activation
 from distirl.nets.device import module_device, to_numpy
 from distirl.nets.policy import ActorCritic, PolicyConfig, load_weights
 
@@ -17,12 +18,11 @@ LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
 def plain_mlp(sizes: list[int], activation: str) -> nn.Sequential:
     """An MLP with torch's default initialisation (as SAC implementations use)."""
-    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
         layers.append(nn.Linear(a, b))
         if i < len(sizes) - 2:
-            layers.append(act())
+            layers.append(make_activation(activation))
     return nn.Sequential(*layers)
 
 
@@ -51,7 +51,7 @@ class SquashedGaussianActor(nn.Module):
         self.obs_dim, self.act_dim = int(obs_space.shape[0]), int(act_space.shape[0])
         hidden = list(config.hidden)
         self.body = plain_mlp([self.obs_dim, *hidden], config.activation)
-        self.body.append({"tanh": nn.Tanh, "relu": nn.ReLU}[config.activation]())
+        self.body.append(make_activation(config.activation))
         self.mu = nn.Linear(hidden[-1], self.act_dim)
         self.log_std = nn.Linear(hidden[-1], self.act_dim)
         low, high = np.asarray(act_space.low, np.float32), np.asarray(act_space.high, np.float32)
