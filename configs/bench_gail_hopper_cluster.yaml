@@ -27,6 +27,7 @@ ppo:
   clip: 0.2
   vf_clip: 0.0
   ent_coef: 0.001
+  compile: true        # as configs/gail_hopper.yaml
 policy:
   hidden: [64, 64]
   activation: tanh

@@ -2,6 +2,7 @@
 (oneDNN kernels, native bfloat16) exist here. Read from ``/proc/cpuinfo`` (Linux); elsewhere the flags are empty."""
 from __future__ import annotations
 
+import ctypes
 import functools
 import platform
 from pathlib import Path
@@ -38,3 +39,28 @@ def native_bfloat16() -> bool:
     """Whether the CPU has bfloat16 arithmetic (AVX-512 BF16 or AMX BF16); without it bfloat16 is emulated."""
     flags = cpu_info()["flags"]
     return bool(flags["avx512_bf16"] or flags["amx_bf16"])  # type: ignore[index]
+
+
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+"""glibc's ``mallopt`` parameter codes (``malloc.h``)."""
+MMAP_THRESHOLD = 64 << 20
+"""Allocations below this come from the heap once :func:`keep_heap` has run (glibc's default starts at 128 KiB)."""
+TRIM_THRESHOLD = 128 << 20
+"""Free memory at the top of the heap kept for reuse, not given back to the system, once :func:`keep_heap` ran."""
+
+
+@functools.cache
+def keep_heap() -> bool:
+    """Make glibc's allocator keep freed memory for reuse (``mallopt``: :data:`MMAP_THRESHOLD`,
+    :data:`TRIM_THRESHOLD`), once per process; True where it took effect, False elsewhere (another C library).
+
+    A learner's update allocates and frees tensors of a few MiB per minibatch; with glibc's defaults many of them are
+    mapped and unmapped each time, or the heap top is trimmed and grown again, so every update faults tens of
+    thousands of fresh pages in (a cluster-sized GAIL batch: 20,000-70,000 page faults and 10-20 % of its time). The
+    process then holds up to its peak heap plus :data:`TRIM_THRESHOLD` free."""
+    try:
+        libc = ctypes.CDLL(None)
+        mallopt, _ = libc.mallopt, libc.gnu_get_libc_version     # glibc only: other C libraries use other codes
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1 and mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1)

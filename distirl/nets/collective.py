@@ -8,6 +8,8 @@ computing ``mean`` over all ``m`` rows. :class:`Solo` is the one-member case and
 from __future__ import annotations
 
 import datetime
+import os
+import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Protocol
 
@@ -45,6 +47,21 @@ class Solo:
         return [data]
 
 
+POLL_S = 0.05
+"""How long :func:`finish` polls a collective for completion before it blocks in ``wait()``."""
+
+
+def finish(work: dist.Work, poll_s: float = POLL_S) -> None:
+    """Wait for a collective: poll for completion (yielding the CPU between polls) for up to ``poll_s``, then block
+    in ``work.wait()``, which raises the collective's error or its timeout. On the 2-core machine measured, a 40 KB
+    all-reduce of two processes on loopback, between steps of compute, took 1.3-2.0 ms with a blocking ``wait()`` and
+    0.2-0.45 ms polled; an update of a learner group makes about a hundred of them."""
+    deadline = time.perf_counter() + poll_s
+    while not work.is_completed() and time.perf_counter() < deadline:
+        os.sched_yield()
+    work.wait()
+
+
 class GlooGroup:
     """A gloo process group (TCP) of ``world_size`` members, built directly from a rendezvous store, so that a
     process can leave one and join another (and tests can run several members in one process).
@@ -68,7 +85,7 @@ class GlooGroup:
         opts = dist.AllreduceOptions()
         opts.reduceOp = dist.ReduceOp.SUM
         staged = flat.cpu()         # a learner on a GPU sums through host memory (gloo's TCP transport)
-        self._pg.allreduce([staged], opts).wait()
+        finish(self._pg.allreduce([staged], opts))
         if staged is not flat:
             flat.copy_(staged)
 
@@ -81,7 +98,7 @@ class GlooGroup:
         mine = torch.zeros(max(counts), dtype=torch.uint8)
         mine[:len(data)] = torch.from_numpy(np.ascontiguousarray(data, np.uint8))
         parts = [torch.empty(max(counts), dtype=torch.uint8) for _ in range(self.world_size)]
-        self._pg.allgather([parts], [mine]).wait()
+        finish(self._pg.allgather([parts], [mine]))
         return [p[:n].numpy() for p, n in zip(parts, counts)]
 
     def close(self) -> None:

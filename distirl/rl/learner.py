@@ -15,6 +15,7 @@ import torch
 
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, as_float32, make_env, spaces_of
+from distirl.hardware import keep_heap
 from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
 from distirl.nets.collective import Collective, Solo, gather_rows
 from distirl.nets.device import check_device_name, resolve_device, to_numpy
@@ -197,6 +198,7 @@ class Learner:
                  reward_learner: Callable[[], RewardLearner] | None = None,
                  policy_init: Callable[[ActorCritic], dict[str, float]] | None = None) -> None:
         torch.set_num_threads(learner.num_threads)
+        keep_heap()
         torch.manual_seed(seed)
         self.env_config, self.config, self.eval_config, self.seed = env, learner, evaluation, seed
         obs_space, act_space = spaces_of(env)

@@ -11,6 +11,7 @@ import torch
 
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, spaces_of
+from distirl.hardware import keep_heap
 from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
 from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
@@ -42,6 +43,7 @@ class OffPolicyLearner:
                  evaluation: EvalConfig = EvalConfig(), seed: int = 0,
                  reward_learner: Callable[[], RewardLearner] | None = None) -> None:
         torch.set_num_threads(learner.num_threads)
+        keep_heap()
         torch.manual_seed(seed)
         self.env_config, self.config, self.sac_config, self.eval_config, self.seed = env, learner, sac, evaluation, seed
         obs_space, act_space = spaces_of(env)

@@ -123,26 +123,34 @@ class PPO:
         self.checked = False
 
     def update(self, batch: Batch) -> dict[str, float]:
-        """Minibatch epochs of clipped-surrogate updates on ``batch``. Each epoch permutes the batch once; its
-        minibatches are then consecutive slices (views) of the permuted tensors."""
+        """Minibatch epochs of clipped-surrogate updates on ``batch``. Each epoch permutes the batch once and gathers
+        this member's rows of every minibatch in one go (and every row's advantage: a minibatch is standardised as a
+        whole); its minibatches are then consecutive slices (views) of the gathered tensors."""
         cfg, pol = self.config, self.policy
         device = pol.device
         columns = (pol.normalize(batch.obs), *(torch.as_tensor(a, device=device) for a in (
-            batch.actions, batch.log_probs, batch.advantages, batch.returns, batch.values)))
+            batch.actions, batch.log_probs, batch.returns, batch.values)))
+        advantages = torch.as_tensor(batch.advantages, device=device)
         n = len(batch)
+        starts = range(0, n, cfg.minibatch_size)
+        shares = [my_rows(min(cfg.minibatch_size, n - s), self.collective) for s in starts]
         names = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
         stats: list[list[float]] = []
         stopped = False
         params = list(pol.parameters())
         for _ in range(cfg.epochs):
-            order = torch.as_tensor(self.rng.permutation(n), device=device)
-            x_all, acts, old_lp, adv_all, ret, old_v = (c[order] for c in columns)
-            for start in range(0, n, cfg.minibatch_size):
+            order = self.rng.permutation(n)
+            mine = order if self.collective.world_size == 1 else np.concatenate(
+                [order[s + share.start:s + share.stop] for s, share in zip(starts, shares)])
+            x_all, acts, old_lp, ret, old_v = (c[torch.as_tensor(mine, device=device)] for c in columns)
+            adv_all = advantages[torch.as_tensor(order, device=device)]
+            offset = 0
+            for start, share in zip(starts, shares):
                 m = min(cfg.minibatch_size, n - start)
-                share = my_rows(m, self.collective)     # every member holds the whole minibatch's advantages
-                mine = slice(start + share.start, start + share.stop)
-                metrics = self.minibatch_gradients(params, x_all[mine], acts[mine], old_lp[mine],
-                                                   adv_all[start:start + m], ret[mine], old_v[mine], share)
+                rows = slice(offset, offset + share.stop - share.start)
+                offset = rows.stop
+                metrics = self.minibatch_gradients(params, x_all[rows], acts[rows], old_lp[rows],
+                                                   adv_all[start:start + m], ret[rows], old_v[rows], share)
                 stats.append(reduce_gradients(params, self.collective, metrics.tolist()))
                 clip_grad_norm(params, cfg.max_grad_norm)
                 self.optimizer.step()
