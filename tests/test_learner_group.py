@@ -270,3 +270,33 @@ def test_a_serial_run_refuses_a_learner_group_and_sac_refuses_one():
         make_backend(cfg, num_workers=1, serial=True, address=None)
     with pytest.raises(ConfigError, match="learner.num_learners"):
         resolve_config("configs/sac_pendulum.yaml", ["learner.num_learners=2"])
+
+
+class _Work:
+    """A collective's handle that completes after ``polls`` polls, then ``wait()`` returns or raises ``error``."""
+
+    def __init__(self, polls: int, error: Exception | None = None) -> None:
+        self.polls, self.error, self.waited = polls, error, 0
+
+    def is_completed(self) -> bool:
+        self.polls -= 1
+        return self.polls < 0
+
+    def wait(self) -> bool:
+        self.waited += 1
+        if self.error is not None:
+            raise self.error
+        return True
+
+
+def test_finish_polls_then_waits_and_a_collectives_error_reaches_the_caller():
+    from distirl.nets.collective import finish
+
+    done = _Work(polls=3)
+    finish(done, poll_s=5.0)
+    assert done.polls == -1 and done.waited == 1          # seen complete by polling, then wait() once
+    stuck = _Work(polls=10**9)
+    finish(stuck, poll_s=0.01)
+    assert stuck.waited == 1 and stuck.polls > 0           # gave up polling after poll_s and blocked in wait()
+    with pytest.raises(RuntimeError, match="peer lost"):
+        finish(_Work(polls=0, error=RuntimeError("peer lost")), poll_s=1.0)
