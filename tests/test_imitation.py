@@ -17,7 +17,15 @@ from distirl.envs.make import EnvConfig
 from distirl.irl.adversarial import AdversarialConfig, AdversarialRewardLearner, minibatches
 from distirl.irl.airl import AIRL, AIRLConfig, airl_logits, shaped_reward
 from distirl.irl.bc import BC, BCConfig, bc_loss
-from distirl.irl.gail import GAIL, GAILConfig, accuracies, discriminator_loss, gail_reward, gradient_penalty
+from distirl.irl.gail import (
+    GAIL,
+    GAILConfig,
+    accuracies,
+    discriminator_loss,
+    gail_reward,
+    gradient_penalty,
+    interpolate_gradient_penalty,
+)
 from distirl.irl.vail import VAIL, VAILConfig, beta_dual_update, bottleneck_loss, gaussian_kl_standard
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.learner import EvalConfig, Learner, LearnerConfig, reward_transitions
@@ -69,6 +77,18 @@ def test_accuracies_and_gradient_penalty_on_a_linear_logit():
     assert gp.item() == pytest.approx(float(w @ w), rel=1e-6)
 
 
+def test_interpolate_penalty_against_closed_forms_and_a_plain_loop():
+    w = torch.tensor([0.5, -2.0, 1.0])
+    xe, xp, u = torch.randn(10, 3), torch.randn(10, 3) + 2.0, torch.rand(10, 1)
+    linear = interpolate_gradient_penalty(lambda x: x @ w + 3.0, xe, xp, u)
+    assert linear.item() == pytest.approx((float(w.norm()) - 1) ** 2, rel=1e-6)   # the gradient is w everywhere
+    quadratic = interpolate_gradient_penalty(lambda x: 0.5 * (x ** 2).sum(-1), xe, xp, u)   # gradient = x^
+    loop = np.mean([(float(np.linalg.norm(u[i, 0] * xe[i] + (1 - u[i, 0]) * xp[i])) - 1) ** 2 for i in range(10)])
+    assert quadratic.item() == pytest.approx(loop, rel=1e-5)
+    with pytest.raises(ValueError, match="grad_penalty_form"):
+        GAILConfig(grad_penalty_form="both")
+
+
 def blobs(n: int, shift: float, seed: int) -> Transitions:
     rng = np.random.default_rng(seed)
     obs = (rng.normal(size=(n, 3)) + shift).astype(np.float32)
@@ -77,6 +97,8 @@ def blobs(n: int, shift: float, seed: int) -> Transitions:
 
 
 @pytest.mark.parametrize("cls,cfg", [(GAIL, GAILConfig(hidden=(32, 32), lr=1e-2, grad_penalty=0.1)),
+                                     (GAIL, GAILConfig(hidden=(32, 32), lr=1e-2, grad_penalty=0.1,
+                                                       grad_penalty_form="interpolates")),
                                      (VAIL, VAILConfig(hidden=32, lr=1e-2, alpha_beta=1e-3))])
 def test_discriminators_separate_expert_from_policy(cls, cfg):
     expert, policy = blobs(256, 1.0, 0), blobs(256, -1.0, 1)

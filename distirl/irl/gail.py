@@ -29,6 +29,9 @@ from distirl.nets.activations import activation as make_activation
 from distirl.nets.device import to_numpy
 from distirl.nets.optim import adam
 
+GradPenaltyForm = Literal["zero_centred", "interpolates"]
+"""Where and towards what D's input gradient is penalised (``gail.grad_penalty_form``)."""
+
 
 @dataclass(frozen=True)
 class GAILConfig:
@@ -45,7 +48,11 @@ class GAILConfig:
     reward_form: Literal["neg_log_d", "logit"] = "neg_log_d"
     """Reward as a function of D (see the module docstring)."""
     grad_penalty: float = 0.0
-    """Weight of the zero-centred gradient penalty E||grad_x logit D(x)||^2 on expert inputs; 0 disables."""
+    """Weight of the gradient penalty on D's logit (:data:`GradPenaltyForm`); 0 disables."""
+    grad_penalty_form: GradPenaltyForm = "zero_centred"
+    """``zero_centred``: E||grad_x logit D(x)||^2 on expert inputs (Mescheder et al. 2018's R1); ``interpolates``:
+    E(||grad logit D(x^)|| - 1)^2 on x^ = u x_E + (1 - u) x_pi, u ~ U(0, 1) per row (Gulrajani et al. 2017's
+    WGAN-GP, the penalty of the DAC paper)."""
     normalize_reward: bool = False
     """Divide rewards by a running standard deviation of the rewards seen so far."""
     obs_clip: float = 10.0
@@ -58,6 +65,9 @@ class GAILConfig:
             raise ValueError(f"hidden must be positive widths, got {self.hidden}")
         if self.lr <= 0 or self.minibatch_size < 0 or self.grad_penalty < 0:
             raise ValueError("lr > 0, minibatch_size >= 0 and grad_penalty >= 0 are required")
+        if self.grad_penalty_form not in ("zero_centred", "interpolates"):
+            raise ValueError(f"gail.grad_penalty_form must be 'zero_centred' or 'interpolates', got "
+                             f"{self.grad_penalty_form!r}")
 
 
 def mlp(sizes: list[int], activation: str, out_scale: float = 0.1) -> nn.Sequential:
@@ -100,6 +110,14 @@ def gradient_penalty(logit_fn: Any, x: torch.Tensor) -> torch.Tensor:
     x = x.detach().requires_grad_(True)
     (g,) = torch.autograd.grad(logit_fn(x).sum(), x, create_graph=True)
     return (g ** 2).sum(-1).mean()
+
+
+def interpolate_gradient_penalty(logit_fn: Any, x_expert: torch.Tensor, x_policy: torch.Tensor,
+                                 u: torch.Tensor) -> torch.Tensor:
+    """E (||d logit(x^) / dx^|| - 1)^2 at x^ = u x_E + (1 - u) x_pi, ``u`` (B, 1) in [0, 1] (WGAN-GP)."""
+    x = (u * x_expert + (1 - u) * x_policy).detach().requires_grad_(True)
+    (g,) = torch.autograd.grad(logit_fn(x).sum(), x, create_graph=True)
+    return ((g.norm(dim=-1) - 1) ** 2).mean()
 
 
 class InputNormalizer:
@@ -150,6 +168,7 @@ class GAIL(AdversarialRewardLearner):
         self.norm = InputNormalizer(*expert_statistics(expert), config.obs_clip)
         self.net = mlp([obs_dim + act_dim, *config.hidden, 1], config.activation)
         self.optimizer = adam(self.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        self.penalty_rng = np.random.default_rng([seed, 1])   # the interpolates' u: apart from the minibatch order
 
     def inputs(self, obs: np.ndarray, act: np.ndarray) -> torch.Tensor:
         """[normalised obs, action features]."""
@@ -170,14 +189,19 @@ class GAIL(AdversarialRewardLearner):
         return to_numpy(gail_reward(self.logits(obs, act), self.config.reward_form)).astype(np.float32)
 
     def train_step(self, policy: Transitions, expert: Transitions, weight: float = 1.0) -> dict[str, float]:
-        """One BCE gradient step (plus the gradient penalty on the expert inputs when enabled); D sees the policy
-        and the expert rows in one pass."""
+        """One BCE gradient step (plus the gradient penalty when enabled); D sees the policy and the expert rows in
+        one pass."""
         xp, xe = self.inputs(policy.obs, policy.actions), self.inputs(expert.obs, expert.actions)
         lp, le = self.net(torch.cat([xp, xe])).squeeze(-1).split([len(xp), len(xe)])
         loss = discriminator_loss(lp, le)
         extras: dict[str, torch.Tensor] = {}
         if self.config.grad_penalty > 0:
-            gp = gradient_penalty(lambda x: self.net(x).squeeze(-1), xe)
+            logit = lambda x: self.net(x).squeeze(-1)  # noqa: E731
+            if self.config.grad_penalty_form == "interpolates":
+                u = torch.from_numpy(self.penalty_rng.random((len(xe), 1), dtype=np.float32)).to(xe.device)
+                gp = interpolate_gradient_penalty(logit, xe, xp, u)
+            else:
+                gp = gradient_penalty(logit, xe)
             loss = loss + self.config.grad_penalty * gp
             extras["grad_penalty"] = gp.detach()
         out = self.descend(loss, self.optimizer, weight, **extras)
@@ -192,10 +216,13 @@ class GAIL(AdversarialRewardLearner):
         return {"expert_acc": ea, "policy_acc": pa}
 
     def network_state(self) -> dict[str, Any]:
-        """D and its optimiser."""
-        return {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}
+        """D, its optimiser and the penalty's random state."""
+        return {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "penalty_rng": self.penalty_rng.bit_generator.state}
 
     def load_network_state(self, state: dict[str, Any]) -> None:
         """Restore :meth:`network_state`."""
         self.net.load_state_dict(state["net"])
         self.optimizer.load_state_dict(state["optimizer"])
+        if "penalty_rng" in state:          # older checkpoints lack it
+            self.penalty_rng.bit_generator.state = state["penalty_rng"]
