@@ -15,7 +15,7 @@ from pathlib import Path
 from distirl.config import DEFAULT_CONFIG, REPO_ROOT, ConfigError
 from distirl.jobs import JobContext
 from distirl.jobs.training import run_training, sweep
-from distirl.lifecycle import Interrupted
+from distirl.lifecycle import as_interrupted
 
 
 def positive_int(text: str) -> int:
@@ -99,7 +99,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
-    except Interrupted as exc:
+    except KeyboardInterrupt as caught:
+        exc = as_interrupted(caught)
         print(f"{exc}: stopped the workers, wrote the last checkpoint and summary.json", file=sys.stderr)
         return exc.exit_code
     print(Path(path).resolve())

@@ -24,8 +24,23 @@ class Interrupted(KeyboardInterrupt):
         self.summary: dict[str, Any] = {}
 
 
+_received: list[int] = []
+"""The signals :func:`_raise` has seen in this process, last one last."""
+
+
 def _raise(signum: int, frame: Any) -> None:
+    _received.append(signum)
     raise Interrupted(signum)
+
+
+def as_interrupted(exc: KeyboardInterrupt) -> Interrupted:
+    """``exc`` as an :class:`Interrupted`. A signal that lands while the driver waits in ``ray.get`` reaches it as a
+    plain ``KeyboardInterrupt``: Ray checks for signals inside the wait and raises its own exception in place of the
+    one the handler raised. That signal is the last one the handler saw (SIGINT when it saw none: Python's default
+    handler)."""
+    if isinstance(exc, Interrupted):
+        return exc
+    return Interrupted(_received[-1] if _received else signal.SIGINT)
 
 
 def raise_on_signals() -> None:

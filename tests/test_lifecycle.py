@@ -78,3 +78,34 @@ def test_atomic_write_keeps_the_previous_file(tmp_path):
     write_atomic(path, b"two")
     assert path.read_bytes() == b"two" and previous_path(path).read_bytes() == b"one"
     assert previous_path(path).name == "last.prev.pt" and sorted(os.listdir(tmp_path)) == ["last.prev.pt", "last.pt"]
+
+
+def test_a_signal_that_ray_turns_into_a_plain_keyboard_interrupt_still_stops_the_run_cleanly(tmp_path, monkeypatch):
+    """Ray checks for signals while the driver waits in ``ray.get`` and raises its own ``KeyboardInterrupt`` in place
+    of the handler's :class:`Interrupted`: the run must still exit with the signal's code, a checkpoint and a
+    summary of what it did."""
+    from distirl import lifecycle
+    from distirl.actors.serial import SerialBackend
+    from distirl.cli import main
+
+    real, calls = SerialBackend.train_step, {"n": 0}
+
+    def waits_in_ray_when_sigterm_comes(self):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            try:
+                lifecycle._raise(signal.SIGTERM, None)       # the handler runs inside Ray's wait ...
+            except lifecycle.Interrupted:
+                raise KeyboardInterrupt() from None          # ... and Ray raises its own exception instead
+        return real(self)
+
+    monkeypatch.setattr(SerialBackend, "train_step", waits_in_ray_when_sigterm_comes)
+    rc = main(["--config", "configs/cartpole_ppo.yaml", "--serial", "--no-progress", "--out", str(tmp_path),
+               "--set", "run.total_env_steps=100000", "--set", "learner.train_batch_size=512",
+               "--set", "eval.target_return=1e9"])
+    summary = json.loads((tmp_path / "cartpole-ppo" / "summary.json").read_text())
+    assert rc == 143 and summary["status"] == "interrupted" and "SIGTERM" in summary["error"]
+    assert summary["updates"] == 2 and summary["env_steps"] > 0
+    assert (tmp_path / "cartpole-ppo" / "checkpoints" / "last.pt").is_file()
+    monkeypatch.setattr(lifecycle, "_received", [])
+    assert lifecycle.as_interrupted(KeyboardInterrupt()).exit_code == 130          # no signal seen: Python's SIGINT

@@ -13,7 +13,7 @@ import numpy as np
 
 from distirl.config import ConfigError, RunConfig
 from distirl.envs.make import EnvConfig, spaces_of
-from distirl.lifecycle import Interrupted, previous_path, raise_on_signals, write_atomic
+from distirl.lifecycle import as_interrupted, previous_path, raise_on_signals, write_atomic
 from distirl.nets.checkpoint import load_checkpoint
 from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
@@ -274,12 +274,15 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
             folder.log(env_steps, {"eval_return": done[0], "eval_policy_version": done[1]})
         final_eval = backend.evaluate()
         write_atomic(ckpt, backend.state())
-    except Interrupted as exc:
+    except KeyboardInterrupt as caught:         # SIGINT / SIGTERM (through Ray's wait as a plain KeyboardInterrupt)
+        exc = as_interrupted(caught)
         write_atomic(ckpt, backend.state())
         wall = time.perf_counter() - start
         exc.summary = _summary(cfg, backend, metrics, eval_return=last_eval, best=evals.best, best_at=evals.best_at,
                                env_steps=env_steps, env_steps0=env_steps0, wall=wall, updates=updates - updates0)
-        raise
+        if exc is caught:
+            raise
+        raise exc from caught
     finally:
         if bar is not None:
             bar.close()
