@@ -1,6 +1,6 @@
-"""Hidden-layer activations by name, and tanh on numpy's kernel where that is faster here and agrees with torch's.
+"""Hidden-layer activations by name, and tanh of large tensors on numpy's kernel where it agrees with torch's.
 
-torch's CPU tanh costs about 3 ns per float32 element on the machines measured (every ``ATEN_CPU_CAPABILITY``
+torch's CPU tanh costs about 3 ns per float32 element on the AMD EPYC measured (every ``ATEN_CPU_CAPABILITY``
 level alike), ten times its sigmoid; numpy's vectorised float32 tanh costs about 0.3 ns. A discriminator evaluates
 its tanh MLP on tens of thousands of rows per update, so there tanh is half of the forward pass. :func:`tanh` runs
 numpy's kernel for large float32 CPU tensors outside ``torch.compile``, where a probe has found numpy's results
