@@ -123,6 +123,9 @@ def test_wait_for_cpus_is_bounded(ray_session):
     finally:
         ray.kill(starved)
         ray.kill(holder)
+    deadline = time.monotonic() + 30                            # the killed actors' CPUs come back asynchronously
+    while ray.available_resources().get("CPU", 0) < ray.cluster_resources()["CPU"] and time.monotonic() < deadline:
+        time.sleep(0.1)
     slow = Sleeper.options(num_cpus=1).remote(4.0)              # placed, but its __init__ takes longer than the bound
     try:
         assert cluster.wait_placed([slow], [slow.ping.remote()], ["slow"], asked="1 CPU", timeout_s=1) == [1]
