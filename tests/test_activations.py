@@ -89,4 +89,4 @@ def test_a_discriminator_trains_the_same_on_either_tanh(monkeypatch):
     monkeypatch.setattr(activations, "numpy_tanh_works", lambda: False)
     plain = _discriminator_after_steps()
     assert (plain - _discriminator_after_steps(0)).abs().max() > 1e-3     # the steps moved it
-    torch.testing.assert_close(chosen, plain, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(chosen, plain, rtol=0, atol=2e-5)   # measured 7.6e-7 against steps of ~1.8e-3
