@@ -24,12 +24,13 @@ class Interrupted(KeyboardInterrupt):
         self.summary: dict[str, Any] = {}
 
 
-_received: list[int] = []
-"""The signals :func:`_raise` has seen in this process, last one last."""
+_last_signal: int = signal.SIGINT
+"""The last signal :func:`_raise` saw in this process (SIGINT before any: Python's default handler's)."""
 
 
 def _raise(signum: int, frame: Any) -> None:
-    _received.append(signum)
+    global _last_signal
+    _last_signal = signum
     raise Interrupted(signum)
 
 
@@ -38,9 +39,7 @@ def as_interrupted(exc: KeyboardInterrupt) -> Interrupted:
     plain ``KeyboardInterrupt``: Ray checks for signals inside the wait and raises its own exception in place of the
     one the handler raised. That signal is the last one the handler saw (SIGINT when it saw none: Python's default
     handler)."""
-    if isinstance(exc, Interrupted):
-        return exc
-    return Interrupted(_received[-1] if _received else signal.SIGINT)
+    return exc if isinstance(exc, Interrupted) else Interrupted(_last_signal)
 
 
 def raise_on_signals() -> None:

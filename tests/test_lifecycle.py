@@ -107,5 +107,5 @@ def test_a_signal_that_ray_turns_into_a_plain_keyboard_interrupt_still_stops_the
     assert rc == 143 and summary["status"] == "interrupted" and "SIGTERM" in summary["error"]
     assert summary["updates"] == 2 and summary["env_steps"] > 0
     assert (tmp_path / "cartpole-ppo" / "checkpoints" / "last.pt").is_file()
-    monkeypatch.setattr(lifecycle, "_received", [])
+    monkeypatch.setattr(lifecycle, "_last_signal", signal.SIGINT)
     assert lifecycle.as_interrupted(KeyboardInterrupt()).exit_code == 130          # no signal seen: Python's SIGINT

@@ -105,18 +105,22 @@ def accuracies(policy_logits: torch.Tensor, expert_logits: torch.Tensor) -> tupl
     return float((expert_logits < 0).float().mean()), float((policy_logits > 0).float().mean())
 
 
-def gradient_penalty(logit_fn: Any, x: torch.Tensor) -> torch.Tensor:
-    """E_x ||d logit(x) / dx||^2 (zero-centred, Mescheder et al. 2018's R1 on the expert samples)."""
+def input_gradient(logit_fn: Any, x: torch.Tensor) -> torch.Tensor:
+    """d logit(x) / dx per row, differentiable (for a penalty on it)."""
     x = x.detach().requires_grad_(True)
     (g,) = torch.autograd.grad(logit_fn(x).sum(), x, create_graph=True)
-    return (g ** 2).sum(-1).mean()
+    return g
+
+
+def gradient_penalty(logit_fn: Any, x: torch.Tensor) -> torch.Tensor:
+    """E_x ||d logit(x) / dx||^2 (zero-centred, Mescheder et al. 2018's R1 on the expert samples)."""
+    return (input_gradient(logit_fn, x) ** 2).sum(-1).mean()
 
 
 def interpolate_gradient_penalty(logit_fn: Any, x_expert: torch.Tensor, x_policy: torch.Tensor,
                                  u: torch.Tensor) -> torch.Tensor:
     """E (||d logit(x^) / dx^|| - 1)^2 at x^ = u x_E + (1 - u) x_pi, ``u`` (B, 1) in [0, 1] (WGAN-GP)."""
-    x = (u * x_expert + (1 - u) * x_policy).detach().requires_grad_(True)
-    (g,) = torch.autograd.grad(logit_fn(x).sum(), x, create_graph=True)
+    g = input_gradient(logit_fn, u * x_expert + (1 - u) * x_policy)
     return ((g.norm(dim=-1) - 1) ** 2).mean()
 
 
