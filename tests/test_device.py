@@ -94,9 +94,9 @@ def test_ray_learners_ask_for_a_gpu_only_where_the_cluster_has_one_each(monkeypa
 
 # --- on a GPU machine: the same steps as on the CPU ---------------------------------------------------------------
 
-def _fragments(env: EnvConfig, policy: PolicyConfig, n: int, squashed: bool = False) -> list:
+def _fragments(env: EnvConfig, policy: PolicyConfig, n: int, kind: str = "gaussian") -> list:
     sampler = Sampler(env=env, policy=policy, rollout=RolloutConfig(fragment_length=64), actor_id=0, seed=3,
-                      squashed=squashed)
+                      kind=kind)
     try:
         return [sampler.sample() for _ in range(n)]
     finally:
@@ -145,7 +145,7 @@ def test_a_gpu_learner_takes_the_cpu_learners_ppo_and_gail_steps():
 @needs_cuda
 def test_a_gpu_sac_learner_takes_the_cpu_learners_steps():
     env, policy = EnvConfig(id="Pendulum-v1", num_envs=1), PolicyConfig(hidden=(32, 32), activation="relu")
-    frags = _fragments(env, policy, 2, squashed=True)
+    frags = _fragments(env, policy, 2, kind="squashed")
     sac = SACConfig(batch_size=32, learning_starts=0, buffer_size=1000)
     weights = {}
     for device in ("cpu", "cuda"):

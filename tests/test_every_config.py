@@ -20,6 +20,7 @@ SMOKE = {
     "ppo": POLICY, "trpo": POLICY, "reinforce": POLICY, "gail": POLICY, "vail": POLICY, "airl": POLICY,
     "gcl_continuous": POLICY,
     "sac": POLICY + ["sac.learning_starts=64", "sac.batch_size=32"],
+    "td3": POLICY + ["td3.learning_starts=64", "td3.batch_size=32"],
     "dac": POLICY + ["sac.learning_starts=64", "sac.batch_size=32"],
     "bc": ["bc.epochs=1", "eval.episodes=1"],
     "easy21_qlearning": ["train.episodes=2000", "train.eval_every=1000"],
@@ -40,6 +41,8 @@ def smoke_overrides(path: Path) -> list[str]:
     if job.startswith("irl_") and data.get("env", {}).get("kind") == "mountaincar":
         job = "irl_mountaincar"
     sets = list(SMOKE.get(job, []))
+    if data.get("learner", {}).get("algorithm") == "td3":     # a DAC config on TD3: its section is td3
+        sets = [s.replace("sac.", "td3.", 1) for s in sets]
     if data.get("planner", {}).get("knots"):
         sets.append("planner.knots=2")
     if job == "mpc" and data.get("model", {}).get("history"):

@@ -17,8 +17,9 @@ from distirl.jobs.training import resolve_config
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import SquashedGaussianActor
 from distirl.rl.offpolicy import OffPolicyLearner, gradient_steps_owed, make_learner
+from distirl.rl.offpolicy_config import polyak_update
 from distirl.rl.replay import ReplayBuffer
-from distirl.rl.sac import actor_loss, critic_loss, polyak_update, soft_bellman_target, temperature_loss
+from distirl.rl.sac import actor_loss, critic_loss, soft_bellman_target, temperature_loss
 from distirl.types import Fragment
 
 OBS = gym.spaces.Box(-np.inf, np.inf, (3,), np.float32)

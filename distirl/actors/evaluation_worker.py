@@ -9,7 +9,7 @@ import ray
 
 from distirl.envs.make import EnvConfig, spaces_of
 from distirl.nets.policy import PolicyConfig
-from distirl.nets.squashed import make_policy
+from distirl.nets.squashed import PolicyKind, make_policy
 from distirl.rl.learner import EvalConfig, evaluate_policy
 
 
@@ -19,9 +19,9 @@ class EvaluationWorker:
     seeds), for ``(version, weights)`` payloads from the object store."""
 
     def __init__(self, *, env: EnvConfig, policy: PolicyConfig, evaluation: EvalConfig, seed: int,
-                 squashed: bool = False) -> None:
+                 kind: PolicyKind = "gaussian") -> None:
         self.env, self.evaluation, self.seed = env, evaluation, seed
-        self.policy = make_policy(*spaces_of(env), policy, squashed)
+        self.policy = make_policy(*spaces_of(env), policy, kind)
 
     def evaluate(self, payload: tuple[int, dict[str, np.ndarray]], episodes: int | None = None) -> tuple[int, float]:
         """``(version, mean return)`` of the weights in ``payload``."""

@@ -25,7 +25,7 @@ from distirl.actors.learner_group import LearnerGroup
 from distirl.actors.rollout_worker import RolloutWorker
 from distirl.config import ConfigError
 from distirl.rl.admission import SEQ_STRIDE, FragmentSpec
-from distirl.rl.offpolicy import OFF_POLICY
+from distirl.rl.offpolicy import policy_kind
 from distirl.transport.channel import TransportConfig
 
 log = logging.getLogger(__name__)
@@ -97,7 +97,7 @@ class RayBackend:
         evaluation = learner_kwargs.get("evaluation")
         self.evaluator = EvaluationWorker.options(num_cpus=0).remote(
             env=learner_kwargs["env"], policy=learner_kwargs["policy"], evaluation=evaluation,
-            seed=learner_kwargs.get("seed", 0), squashed=learner_kwargs["learner"].algorithm in OFF_POLICY,
+            seed=learner_kwargs.get("seed", 0), kind=policy_kind(learner_kwargs["learner"].algorithm),
         ) if evaluation is not None and evaluation.asynchronous else None
         self.broadcast()
         self.runs = {i: w.run.remote() for i, w in enumerate(self.workers)}

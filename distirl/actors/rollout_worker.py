@@ -12,6 +12,7 @@ import ray
 
 from distirl.envs.make import EnvConfig
 from distirl.nets.policy import PolicyConfig
+from distirl.nets.squashed import PolicyKind
 from distirl.rl.rollout import RolloutConfig, Sampler
 from distirl.transport.auth import Endpoint
 from distirl.transport.channel import TrajectorySender, TransportConfig
@@ -28,14 +29,14 @@ class RolloutWorker:
     def __init__(self, *, env: EnvConfig, policy: PolicyConfig, rollout: RolloutConfig,
                  transport: TransportConfig, actor_id: int, seed: int, endpoint: str,
                  fail_at_step: int = -1, fragments_per_version: int = 0, lookahead: int = 1,
-                 squashed: bool = False, random_steps: int = 0) -> None:
+                 kind: PolicyKind = "gaussian", random_steps: int = 0) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             restarted = ray.get_runtime_context().was_current_actor_reconstructed
         # A restarted worker gets fresh seeds and no injected fault, so it does not replay its death.
         seed = seed + (7919 if restarted else 0)
         self.sampler = Sampler(env=env, policy=policy, rollout=rollout, actor_id=actor_id, seed=seed,
-                               fail_at_step=-1 if restarted else fail_at_step, squashed=squashed,
+                               fail_at_step=-1 if restarted else fail_at_step, kind=kind,
                                random_steps=0 if restarted else random_steps)
         self.transport = transport
         self.sender = TrajectorySender(endpoint, transport)

@@ -19,11 +19,12 @@ from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
 from distirl.rl.admission import FragmentSpec
 from distirl.rl.learner import EvalConfig, LearnerConfig
-from distirl.rl.offpolicy import OFF_POLICY
+from distirl.rl.offpolicy import OFF_POLICY, policy_kind
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.reinforce import ReinforceConfig
 from distirl.rl.rollout import RolloutConfig
 from distirl.rl.sac import SACConfig
+from distirl.rl.td3 import TD3Config
 from distirl.rl.trpo import TRPOConfig
 from distirl.transport.channel import TransportConfig
 
@@ -62,14 +63,14 @@ class WorkersConfig:
                              f"workers.stall_timeout_s ({self.stall_timeout_s})")
 
 
-POLICY_SECTIONS = ("ppo", "trpo", "reinforce", "sac")
+POLICY_SECTIONS = ("ppo", "trpo", "reinforce", "sac", "td3")
 """Config sections of the policy optimisers, each named like the ``learner.algorithm`` that uses it."""
 
 
 @dataclass(frozen=True)
 class RLJobConfig:
-    """A policy-optimisation job: PPO, TRPO, REINFORCE or SAC (``learner.algorithm``) on one environment with N rollout
-    workers."""
+    """A policy-optimisation job: PPO, TRPO, REINFORCE, SAC or TD3 (``learner.algorithm``) on one environment with N
+    rollout workers."""
 
     job: str = "ppo"
     run: RunConfig = RunConfig()
@@ -79,6 +80,7 @@ class RLJobConfig:
     trpo: TRPOConfig = TRPOConfig()
     reinforce: ReinforceConfig = ReinforceConfig()
     sac: SACConfig = SACConfig()
+    td3: TD3Config = TD3Config()
     rollout: RolloutConfig = RolloutConfig()
     learner: LearnerConfig = LearnerConfig()
     eval: EvalConfig = EvalConfig()
@@ -86,7 +88,7 @@ class RLJobConfig:
     workers: WorkersConfig = WorkersConfig()
 
     def __post_init__(self) -> None:
-        if self.job in ("trpo", "reinforce", "sac") and self.learner.algorithm != self.job:
+        if self.job in ("trpo", "reinforce", "sac", "td3") and self.learner.algorithm != self.job:
             raise ValueError(f"job {self.job!r} needs learner.algorithm: {self.job}, got {self.learner.algorithm!r}")
 
     def unused_sections(self) -> dict[str, str]:
@@ -111,15 +113,17 @@ def backend_kwargs(cfg: RLJobConfig, num_workers: int,
                    learner_extra: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Constructor arguments of the learner and of each sampler (seeds offset by worker index);
     ``learner_extra`` adds learner arguments (reward learner factory, expert data, policy warm start)."""
-    off_policy = cfg.learner.algorithm in OFF_POLICY
-    sections = dict(sac=cfg.sac) if off_policy else dict(ppo=cfg.ppo, trpo=cfg.trpo, reinforce=cfg.reinforce)
+    algorithm = cfg.learner.algorithm
+    off_policy = algorithm in OFF_POLICY
+    sections = {algorithm: getattr(cfg, algorithm)} if off_policy else dict(ppo=cfg.ppo, trpo=cfg.trpo,
+                                                                                reinforce=cfg.reinforce)
     learner_kwargs = dict(env=cfg.env, policy=cfg.policy, learner=cfg.learner, evaluation=cfg.eval,
                           seed=cfg.run.seed, **sections, **(learner_extra or {}))
-    random_steps = math.ceil(cfg.sac.learning_starts / num_workers) if off_policy else 0
+    random_steps = math.ceil(getattr(cfg, algorithm).learning_starts / num_workers) if off_policy else 0
     sampler_kwargs = [
         dict(env=cfg.env, policy=cfg.policy, rollout=cfg.rollout, actor_id=i, seed=cfg.run.seed + 1000 * (i + 1),
              fail_at_step=cfg.workers.fail_at_step if i == cfg.workers.fail_worker else -1,
-             squashed=off_policy, random_steps=random_steps)
+             kind=policy_kind(algorithm), random_steps=random_steps)
         for i in range(num_workers)
     ]
     return learner_kwargs, sampler_kwargs
@@ -366,7 +370,7 @@ def _summary(cfg: RLJobConfig, backend: Backend, metrics: dict[str, Any], *, eva
 
 
 def check_off_policy_env(cfg: RLJobConfig) -> None:
-    """SAC's squashed Gaussian needs a flat Box action space with finite bounds; a ConfigError says so."""
+    """SAC's and TD3's actors need a flat Box action space with finite bounds; a ConfigError says so."""
     _, act_space = spaces_of(cfg.env)
     if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1 or \
             not (np.isfinite(act_space.low).all() and np.isfinite(act_space.high).all()):

@@ -20,6 +20,7 @@ JOB_MODULES: dict[str, str] = {
     "trpo": "distirl.jobs.rl",
     "reinforce": "distirl.jobs.rl",
     "sac": "distirl.jobs.rl",
+    "td3": "distirl.jobs.rl",
     "gail": "distirl.jobs.imitation",
     "vail": "distirl.jobs.imitation",
     "airl": "distirl.jobs.imitation",

@@ -42,9 +42,9 @@ from distirl.irl.vail import VAIL, VAILConfig
 from distirl.jobs import Job
 from distirl.nets.checkpoint import load_checkpoint
 from distirl.nets.policy import ActorCritic, PolicyConfig
-from distirl.nets.squashed import make_policy
+from distirl.nets.squashed import PolicyKind, make_policy
 from distirl.rl.learner import EvalConfig
-from distirl.rl.offpolicy import OFF_POLICY
+from distirl.rl.offpolicy import OFF_POLICY, policy_kind
 from distirl.runs import evaluations
 
 
@@ -81,7 +81,7 @@ REWARD_SECTION = {"gail": "gail", "vail": "vail", "airl": "airl", "dac": "gail",
 @dataclass(frozen=True)
 class ImitationJobConfig(RLJobConfig):
     """An adversarial imitation job: the job name (gail, vail, airl, gcl_continuous) picks the reward learner;
-    ``dac`` is GAIL's discriminator with SAC on a replay buffer (discriminator-actor-critic)."""
+    ``dac`` is GAIL's discriminator with SAC or TD3 on a replay buffer (discriminator-actor-critic)."""
 
     job: str = "gail"
     imitation: ImitationConfig = ImitationConfig()
@@ -96,10 +96,10 @@ class ImitationJobConfig(RLJobConfig):
         super().__post_init__()
         off_policy = self.learner.algorithm in OFF_POLICY
         if self.job == "dac" and not off_policy:
-            raise ValueError(f"job 'dac' needs learner.algorithm: sac, got {self.learner.algorithm!r}")
+            raise ValueError(f"job 'dac' needs learner.algorithm: sac or td3, got {self.learner.algorithm!r}")
         if self.job != "dac" and off_policy:
             raise ValueError(f"{self.job} trains an on-policy learner (learner.algorithm: ppo or trpo); "
-                             "with learner.algorithm: sac use job: dac")
+                             f"with learner.algorithm: {self.learner.algorithm} use job: dac")
         if off_policy and (self.imitation.bc_warm_start or self.imitation.init_checkpoint):
             raise ValueError("imitation.bc_warm_start and imitation.init_checkpoint start an on-policy policy; "
                              "job 'dac' starts from scratch")
@@ -141,9 +141,9 @@ def load_job_demos(env: EnvConfig, imitation: ImitationConfig) -> DemoSet:
 
 
 def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig,
-                            squashed: bool = False) -> dict[str, np.ndarray]:
-    """Policy weights of a checkpoint, checked against the config's architecture (SAC's squashed Gaussian when
-    ``squashed``; ConfigError otherwise)."""
+                            kind: PolicyKind = "gaussian") -> dict[str, np.ndarray]:
+    """Policy weights of a checkpoint, checked against the config's architecture and actor ``kind`` (ConfigError
+    otherwise)."""
     p = resolve_path(path)
     if not p.is_file():
         raise ConfigError(f"checkpoint not found: {p}")
@@ -152,7 +152,7 @@ def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig,
     except Exception as exc:  # any unreadable file is a config problem here
         raise ConfigError(f"{p}: not a distirl checkpoint ({type(exc).__name__}: {exc})") from None
     try:
-        make_policy(*spaces_of(env), policy, squashed=squashed).set_weights(weights)
+        make_policy(*spaces_of(env), policy, kind).set_weights(weights)
     except ValueError as exc:
         raise ConfigError(f"{p}: checkpoint of another architecture than policy {policy} on {env.id}: {exc}") from None
     return weights
@@ -290,9 +290,9 @@ def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = No
         except DemoError as exc:
             raise ConfigError(f"--minari-id {minari_id}: {exc}") from None
     _, cfg = resolve_config(config_path)
-    squashed = cfg.learner.algorithm in OFF_POLICY          # a SAC (or DAC) run's squashed Gaussian actor
-    weights = load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy, squashed)
-    policy = make_policy(*spaces_of(cfg.env), cfg.policy, squashed=squashed)
+    kind = policy_kind(cfg.learner.algorithm)             # a SAC, TD3 or DAC run's off-policy actor
+    weights = load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy, kind)
+    policy = make_policy(*spaces_of(cfg.env), cfg.policy, kind)
     policy.set_weights(weights)
     env = make_env(cfg.env)
     command = (f"python launch.py record --checkpoint {checkpoint} --episodes {episodes}"

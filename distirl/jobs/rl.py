@@ -3,4 +3,4 @@ from distirl.actors.runner import RLJobConfig, run_rl_job
 from distirl.jobs import Job
 
 JOBS = {name: Job(config_cls=RLJobConfig, run=run_rl_job, workers="workers.num_workers")
-        for name in ("ppo", "trpo", "reinforce", "sac")}
+        for name in ("ppo", "trpo", "reinforce", "sac", "td3")}

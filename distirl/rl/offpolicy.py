@@ -1,5 +1,5 @@
 """The off-policy learner: admitted fragments go into a replay buffer and each received environment step pays for
-``sac.updates_per_step`` SAC gradient steps on uniform minibatches (the replay-ratio rule)."""
+``updates_per_step`` gradient steps (SAC or TD3) on uniform minibatches (the replay-ratio rule)."""
 from __future__ import annotations
 
 from collections import deque
@@ -15,14 +15,21 @@ from distirl.hardware import keep_heap
 from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
 from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
-from distirl.nets.squashed import SquashedGaussianActor
+from distirl.nets.squashed import DeterministicActor, PolicyKind, SquashedGaussianActor
 from distirl.rl.learner import EvalConfig, Learner, LearnerConfig, RewardLearner, evaluate_policy, reward_transitions
+from distirl.rl.offpolicy_config import OffPolicyConfig
 from distirl.rl.replay import FIELDS, ReplayBuffer
 from distirl.rl.sac import SAC, SACConfig
+from distirl.rl.td3 import TD3, TD3Config
 from distirl.types import Fragment
 
-OFF_POLICY = ("sac",)
-"""``learner.algorithm`` values served by :class:`OffPolicyLearner`."""
+OFF_POLICY = ("sac", "td3")
+"""``learner.algorithm`` values served by :class:`OffPolicyLearner` (each has a config section of its name)."""
+
+
+def policy_kind(algorithm: str) -> PolicyKind:
+    """The actor the samplers of ``learner.algorithm`` run."""
+    return {"sac": "squashed", "td3": "deterministic"}.get(algorithm, "gaussian")  # type: ignore[return-value]
 
 
 def gradient_steps_owed(added_before: int, added_after: int, learning_starts: int, ratio: float) -> float:
@@ -32,30 +39,35 @@ def gradient_steps_owed(added_before: int, added_after: int, learning_starts: in
 
 
 class OffPolicyLearner:
-    """Holds the actor, the SAC update and the replay buffer; the same interface as
+    """Holds the actor, the SAC or TD3 update and the replay buffer; the same interface as
     :class:`~distirl.rl.learner.Learner`, so both backends drive it unchanged.
 
     A policy version is ``learner.train_batch_size`` received steps: the learner then takes the gradient steps
     they paid for and the driver broadcasts the new weights. Nothing is dropped for policy lag (off-policy data
     stays useful); workers are still throttled by the credit rule, so they cannot run far ahead of the updates."""
 
-    def __init__(self, *, env: EnvConfig, policy: PolicyConfig, sac: SACConfig, learner: LearnerConfig,
-                 evaluation: EvalConfig = EvalConfig(), seed: int = 0,
+    def __init__(self, *, env: EnvConfig, policy: PolicyConfig, learner: LearnerConfig, sac: SACConfig = SACConfig(),
+                 td3: TD3Config = TD3Config(), evaluation: EvalConfig = EvalConfig(), seed: int = 0,
                  reward_learner: Callable[[], RewardLearner] | None = None) -> None:
         torch.set_num_threads(learner.num_threads)
         keep_heap()
         torch.manual_seed(seed)
-        self.env_config, self.config, self.sac_config, self.eval_config, self.seed = env, learner, sac, evaluation, seed
+        self.env_config, self.config, self.eval_config, self.seed = env, learner, evaluation, seed
+        self.offpolicy: OffPolicyConfig = td3 if learner.algorithm == "td3" else sac
         obs_space, act_space = spaces_of(env)
         self.device = resolve_device(learner.device)
-        self.policy = SquashedGaussianActor(obs_space, act_space, policy).to(self.device)
+        self.policy: SquashedGaussianActor | DeterministicActor = (
+            DeterministicActor(obs_space, act_space, policy, td3.exploration_noise) if learner.algorithm == "td3"
+            else SquashedGaussianActor(obs_space, act_space, policy)).to(self.device)
         self.reward_learner = reward_learner() if reward_learner is not None else None
         if self.reward_learner is not None:
             self.reward_learner.to(self.device)
         # a reward learner with absorbing states keeps indicator-augmented rows (and their self-loops) in the buffer
         self.augment = getattr(self.reward_learner, "augment", None)
-        self.algorithm = SAC(self.policy, sac, policy, seed=seed, absorbing=self.augment is not None)
-        self.buffer = ReplayBuffer(sac.buffer_size, self.policy.obs_dim + int(self.augment is not None),
+        absorbing = self.augment is not None
+        self.algorithm = TD3(self.policy, td3, policy, seed=seed, absorbing=absorbing) \
+            if learner.algorithm == "td3" else SAC(self.policy, sac, policy, seed=seed, absorbing=absorbing)
+        self.buffer = ReplayBuffer(self.offpolicy.buffer_size, self.policy.obs_dim + int(self.augment is not None),
                                    self.policy.act_dim)
         self.rng = np.random.default_rng(seed)
         self.version = 0
@@ -80,8 +92,8 @@ class OffPolicyLearner:
         self.buffer.add(tr.obs, tr.actions, rewards, tr.next_obs, tr.done.astype(np.float32))
         self.env_steps += fragment.num_steps
         self.pending_steps += fragment.num_steps
-        self._owed += gradient_steps_owed(before, self.env_steps, self.sac_config.learning_starts,
-                                          self.sac_config.updates_per_step)
+        self._owed += gradient_steps_owed(before, self.env_steps, self.offpolicy.learning_starts,
+                                          self.offpolicy.updates_per_step)
         self._lags.append(self.version - fragment.policy_version)
         self.episode_returns.extend(fragment.episode_returns.tolist())
         self.episodes += len(fragment.episode_returns)
@@ -94,7 +106,7 @@ class OffPolicyLearner:
     def minibatch(self) -> dict[str, torch.Tensor]:
         """A uniform minibatch from the replay buffer, as tensors; rewards from the reward learner when there is
         one (relabelled now, with its current parameters)."""
-        b = self.buffer.sample(self.sac_config.batch_size, self.rng)
+        b = self.buffer.sample(self.offpolicy.batch_size, self.rng)
         if self.reward_learner is not None:
             b["rewards"] = self.reward_learner.reward(b["obs"], b["actions"], b["next_obs"], b["terminated"] > 0.5) \
                 if self.augment is None else self.reward_learner.reward_augmented(b["obs"], b["actions"], b["next_obs"])
@@ -104,7 +116,7 @@ class OffPolicyLearner:
     def train_reward_learner(self) -> dict[str, float]:
         """One schedule of the reward learner on a uniform replay sample of ``sac.reward_rows`` rows (0:
         ``learner.train_batch_size``) against the expert data (DAC's discriminator step)."""
-        b = self.buffer.sample(self.sac_config.reward_rows or self.config.train_batch_size, self.rng)
+        b = self.buffer.sample(self.offpolicy.reward_rows or self.config.train_batch_size, self.rng)
         batch = Transitions(obs=b["obs"], actions=b["actions"], next_obs=b["next_obs"], done=b["terminated"] > 0.5)
         if self.augment is None:
             return self.reward_learner.update(batch, None)
@@ -116,14 +128,15 @@ class OffPolicyLearner:
         self._owed -= n
         reward_metrics = self.train_reward_learner() if self.reward_learner is not None else {}
         sums: dict[str, float] = {}
+        counts: dict[str, int] = {}
         for _ in range(n):
             for k, v in self.algorithm.update(self.minibatch()).items():
-                sums[k] = sums.get(k, 0.0) + v
-        metrics = {k: v / n for k, v in sums.items()} | reward_metrics
+                sums[k], counts[k] = sums.get(k, 0.0) + v, counts.get(k, 0) + 1
+        metrics = {k: v / counts[k] for k, v in sums.items()} | reward_metrics  # TD3's actor reports every d steps
         self.gradient_steps += n
         self.trained_steps += self.pending_steps
         self.version += 1
-        learning = max(1, self.env_steps - self.sac_config.learning_starts)
+        learning = max(1, self.env_steps - self.offpolicy.learning_starts)
         metrics.update(policy_version=self.version, batch_steps=self.pending_steps, gradient_steps=self.gradient_steps,
                        updates_per_env_step=self.gradient_steps / learning if self.gradient_steps else 0.0,
                        replay_size=len(self.buffer), mean_policy_lag=float(np.mean(self._lags)) if self._lags else 0.0,
@@ -138,20 +151,21 @@ class OffPolicyLearner:
         return self.policy.get_weights()
 
     def evaluate(self, episodes: int | None = None) -> float:
-        """Mean true return of the deterministic (tanh of the mean) policy over fresh evaluation episodes."""
+        """Mean true return of the deterministic policy (SAC: tanh of the mean; TD3: mu(s)) over fresh evaluation
+        episodes."""
         return evaluate_policy(self.policy, self.env_config, episodes=episodes or self.eval_config.episodes,
                                first_seed=self.seed + self.eval_config.seed_offset)
 
     def state_tree(self) -> dict[str, Any]:
-        """The checkpoint as plain data: actor, critics, temperature, optimisers, counters, sampling RNG and (with
-        ``sac.checkpoint_buffer``) the replay buffer."""
+        """The checkpoint as plain data: actor, the algorithm's state under its name (critics, targets, optimisers,
+        SAC's temperature), counters, sampling RNG and (with ``checkpoint_buffer``) the replay buffer."""
         ckpt: dict[str, Any] = {
-            "weights": self.weights(), "sac": self.algorithm.state(), "version": self.version,
+            "weights": self.weights(), self.config.algorithm: self.algorithm.state(), "version": self.version,
             "env_steps": self.env_steps, "trained_steps": self.trained_steps, "episodes": self.episodes,
             "gradient_steps": self.gradient_steps, "dropped_stale": 0, "owed": self._owed,
             "rng": self.rng.bit_generator.state,
             "architecture": {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}}
-        if self.sac_config.checkpoint_buffer:
+        if self.offpolicy.checkpoint_buffer:
             ckpt["replay"] = self.buffer.state()
         if self.reward_learner is not None:
             ckpt["reward_learner"] = self.reward_learner.state()
@@ -168,10 +182,11 @@ class OffPolicyLearner:
 
     def load_state_tree(self, ckpt: dict[str, Any], source: str = "checkpoint") -> None:
         """Restore a checkpoint tree that :func:`~distirl.nets.checkpoint.load_checkpoint` read."""
-        if "sac" not in ckpt:
-            raise ValueError(f"{source}: not a checkpoint of an off-policy (sac) learner")
+        algorithm = self.config.algorithm
+        if algorithm not in ckpt:
+            raise ValueError(f"{source}: not a checkpoint of an off-policy ({algorithm}) learner")
         self.policy.set_weights(ckpt["weights"])
-        self.algorithm.load_state(ckpt["sac"])
+        self.algorithm.load_state(ckpt[algorithm])
         for key in ("version", "env_steps", "trained_steps", "episodes", "gradient_steps"):
             setattr(self, key, int(ckpt[key]))
         self._owed = float(ckpt["owed"])
@@ -183,7 +198,8 @@ class OffPolicyLearner:
 
 
 def make_learner(**kwargs: Any) -> Learner | OffPolicyLearner:
-    """The learner ``learner.algorithm`` names: :class:`OffPolicyLearner` for ``sac``, else the on-policy one."""
+    """The learner ``learner.algorithm`` names: :class:`OffPolicyLearner` for ``sac`` and ``td3``, else the on-policy
+    one."""
     if kwargs["learner"].algorithm in OFF_POLICY:
         return OffPolicyLearner(**kwargs)
     return Learner(**kwargs)

@@ -9,7 +9,7 @@ import torch
 
 from distirl.envs.make import EnvConfig, make_vector_env, spaces_of
 from distirl.nets.policy import ActorCritic, PolicyConfig
-from distirl.nets.squashed import SquashedGaussianActor, make_policy
+from distirl.nets.squashed import DeterministicActor, PolicyKind, SquashedGaussianActor, make_policy
 from distirl.types import Fragment
 
 
@@ -36,12 +36,13 @@ class Sampler:
     """Steps ``env.num_envs`` copies with the local policy and returns :class:`Fragment` s."""
 
     def __init__(self, *, env: EnvConfig, policy: PolicyConfig, rollout: RolloutConfig, actor_id: int,
-                 seed: int, fail_at_step: int = -1, squashed: bool = False, random_steps: int = 0) -> None:
+                 seed: int, fail_at_step: int = -1, kind: PolicyKind = "gaussian", random_steps: int = 0) -> None:
         torch.set_num_threads(1)
         self.actor_id = actor_id
         self.config = rollout
         obs_space, act_space = spaces_of(env)
-        self.policy: ActorCritic | SquashedGaussianActor = make_policy(obs_space, act_space, policy, squashed)
+        self.policy: ActorCritic | SquashedGaussianActor | DeterministicActor = make_policy(obs_space, act_space,
+                                                                                            policy, kind)
         self.random_steps = random_steps
         self._rng = np.random.default_rng(seed)
         self.policy_version = 0

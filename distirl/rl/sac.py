@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from torch import nn
@@ -13,51 +13,26 @@ from distirl.nets.device import module_device
 from distirl.nets.optim import adam
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import SquashedGaussianActor, TwinQ
+from distirl.rl.offpolicy_config import OffPolicyConfig, polyak_update
 
 
 @dataclass(frozen=True)
-class SACConfig:
-    """Hyper-parameters of the SAC update and its replay buffer (defaults: Stable-Baselines3's for MuJoCo)."""
+class SACConfig(OffPolicyConfig):
+    """SAC's temperature on top of the shared off-policy settings (defaults: Stable-Baselines3's for MuJoCo)."""
 
-    lr: float = 3e-4
-    """Adam step size of actor, critics and temperature."""
-    gamma: float = 0.99
-    """Discount factor."""
-    tau: float = 0.005
-    """Polyak rate of the target critics."""
-    batch_size: int = 256
-    """Transitions per gradient step."""
-    buffer_size: int = 1_000_000
-    """Replay capacity in transitions."""
-    learning_starts: int = 10_000
-    """No gradient step before the buffer holds this many transitions; the workers take uniform random actions
-    for their share of these first steps."""
-    updates_per_step: float = 1.0
-    """Gradient steps per environment step received (the replay ratio), whatever the worker count."""
+    section: ClassVar[str] = "sac"
+
     init_alpha: float = 1.0
     """Initial temperature."""
     learn_alpha: bool = True
     """Tune alpha towards ``target_entropy`` (False keeps ``init_alpha``)."""
     target_entropy: float | None = None
     """Entropy target of the temperature loss; None means -dim(A)."""
-    checkpoint_buffer: bool = True
-    """Checkpoints hold the replay buffer (a resumed run continues with its data); False keeps them small and a
-    resumed run refills the buffer from scratch."""
-    reward_rows: int = 0
-    """Replay rows drawn (uniformly) as the policy batch of each reward-learner schedule, one per policy version
-    (DAC's discriminator: one pass of ``gail.minibatch_size`` steps over them); 0: ``learner.train_batch_size``.
-    The DAC reference's one discriminator step of 100 per env step is ``100 * learner.train_batch_size`` here."""
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.gamma <= 1.0 or not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"sac.gamma and sac.tau must be in (0, 1], got {self.gamma}, {self.tau}")
-        if self.lr <= 0 or self.init_alpha <= 0 or self.updates_per_step <= 0:
-            raise ValueError("sac.lr, sac.init_alpha and sac.updates_per_step must be > 0")
-        if self.reward_rows < 0:
-            raise ValueError(f"sac.reward_rows must be >= 0, got {self.reward_rows}")
-        if self.batch_size < 1 or self.buffer_size < self.batch_size or self.learning_starts < 0:
-            raise ValueError(f"sac.batch_size ({self.batch_size}) must be >= 1 and at most sac.buffer_size "
-                             f"({self.buffer_size}); sac.learning_starts must be >= 0")
+        super().__post_init__()
+        if self.init_alpha <= 0:
+            raise ValueError(f"sac.init_alpha must be > 0, got {self.init_alpha}")
 
 
 def soft_bellman_target(rewards: torch.Tensor, terminated: torch.Tensor, q1_next: torch.Tensor,
@@ -80,13 +55,6 @@ def actor_loss(q1_pi: torch.Tensor, q2_pi: torch.Tensor, log_prob: torch.Tensor,
 def temperature_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float) -> torch.Tensor:
     """J(alpha) = E[-alpha (log pi(a|s) + H_target)], taken in log alpha (SB3's and the authors' form)."""
     return -(log_alpha * (log_prob + target_entropy).detach()).mean()
-
-
-@torch.no_grad()
-def polyak_update(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """theta' <- (1 - tau) theta' + tau theta."""
-    for t, s in zip(target.parameters(), source.parameters()):
-        t.mul_(1.0 - tau).add_(s, alpha=tau)
 
 
 class SAC:
