@@ -25,6 +25,7 @@ RUNS = {
     # (config, overrides, env steps per update); 6 updates straight vs 3 + resume + 3
     "ppo": ("configs/cartpole_ppo.yaml", ["learner.train_batch_size=1024", "ppo.epochs=2"], 1024),
     "sac": ("configs/sac_pendulum.yaml", ["sac.learning_starts=700", "sac.batch_size=64"], 200),
+    "td3": ("configs/td3_pendulum.yaml", ["td3.learning_starts=700", "td3.batch_size=64"], 200),
     "gail": ("configs/gail_invertedpendulum.yaml", ["learner.train_batch_size=1024", "ppo.epochs=2",
                                                     "imitation.target_score=0"], 1024),
     "vail": ("configs/vail_hopper.yaml", ["learner.train_batch_size=1024", "ppo.epochs=2", "env.num_envs=4",
