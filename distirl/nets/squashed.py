@@ -51,7 +51,19 @@ def register_bounds(module: nn.Module, act_space: gym.spaces.Box) -> None:
     module.register_buffer("act_scale", torch.as_tensor((high - low) / 2))
 
 
-class SquashedGaussianActor(nn.Module):
+class NumpyWeights(nn.Module):
+    """A module whose whole state (parameters and buffers) travels as numpy arrays: one policy version."""
+
+    def get_weights(self) -> dict[str, np.ndarray]:
+        """Parameters and buffers as numpy arrays."""
+        return {k: v.detach().cpu().numpy().copy() for k, v in self.state_dict().items()}
+
+    def set_weights(self, weights: dict[str, np.ndarray]) -> None:
+        """Load :meth:`get_weights` output; names a missing or misshapen parameter on error."""
+        load_weights(self, weights)
+
+
+class SquashedGaussianActor(NumpyWeights):
     """pi(a|s): a = c + h * tanh(u), u ~ N(mu(s), sigma(s)), mapped onto the Box [c - h, c + h].
 
     Exposes the sampler's policy interface (``act``, ``get_weights``, ``set_weights``, ``discrete``, ``act_dim``);
@@ -89,14 +101,6 @@ class SquashedGaussianActor(nn.Module):
         a, lp = self(torch.as_tensor(obs, dtype=torch.float32, device=module_device(self)), deterministic)
         return to_numpy(a), to_numpy(lp), np.zeros(len(a), np.float32)
 
-    def get_weights(self) -> dict[str, np.ndarray]:
-        """Parameters as numpy arrays (one policy version)."""
-        return {k: v.detach().cpu().numpy().copy() for k, v in self.state_dict().items()}
-
-    def set_weights(self, weights: dict[str, np.ndarray]) -> None:
-        """Load :meth:`get_weights` output; names a missing or misshapen parameter on error."""
-        load_weights(self, weights)
-
 
 class TwinQ(nn.Module):
     """Two independent Q(s, a) networks; ``forward`` returns both, (B,) each."""
@@ -111,7 +115,7 @@ class TwinQ(nn.Module):
         return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
 
 
-class DeterministicActor(nn.Module):
+class DeterministicActor(NumpyWeights):
     """mu(s) = c + h * tanh(MLP(s)) in the Box [c - h, c + h] (TD3's actor). Sampling adds Gaussian exploration
     noise of standard deviation ``exploration_noise * h`` and clips to the Box; the noise scale is a buffer, so the
     workers get the learner's with the weights.
@@ -148,14 +152,6 @@ class DeterministicActor(nn.Module):
             a = self.clip(a + self.exploration_std * torch.randn(a.shape).to(a.device))
         zeros = np.zeros(len(a), np.float32)
         return to_numpy(a), zeros, zeros
-
-    def get_weights(self) -> dict[str, np.ndarray]:
-        """Parameters and buffers as numpy arrays (one policy version)."""
-        return {k: v.detach().cpu().numpy().copy() for k, v in self.state_dict().items()}
-
-    def set_weights(self, weights: dict[str, np.ndarray]) -> None:
-        """Load :meth:`get_weights` output; names a missing or misshapen parameter on error."""
-        load_weights(self, weights)
 
 
 PolicyKind = Literal["gaussian", "squashed", "deterministic"]
