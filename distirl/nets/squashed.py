@@ -114,6 +114,10 @@ class TwinQ(nn.Module):
         x = torch.cat([obs, act], -1)
         return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
 
+    def first(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Q_1(s, a) alone, (B,) (TD3's actor loss)."""
+        return self.q1(torch.cat([obs, act], -1)).squeeze(-1)
+
 
 class DeterministicActor(NumpyWeights):
     """mu(s) = c + h * tanh(MLP(s)) in the Box [c - h, c + h] (TD3's actor). Sampling adds Gaussian exploration
@@ -142,7 +146,7 @@ class DeterministicActor(NumpyWeights):
 
     def clip(self, actions: torch.Tensor) -> torch.Tensor:
         """``actions`` clipped to the Box."""
-        return torch.max(torch.min(actions, self.act_center + self.act_scale), self.act_center - self.act_scale)
+        return torch.clamp(actions, self.act_center - self.act_scale, self.act_center + self.act_scale)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

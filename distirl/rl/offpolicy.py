@@ -53,11 +53,12 @@ class OffPolicyLearner:
         keep_heap()
         torch.manual_seed(seed)
         self.env_config, self.config, self.eval_config, self.seed = env, learner, evaluation, seed
-        self.offpolicy: OffPolicyConfig = td3 if learner.algorithm == "td3" else sac
+        is_td3 = learner.algorithm == "td3"
+        self.offpolicy: OffPolicyConfig = td3 if is_td3 else sac
         obs_space, act_space = spaces_of(env)
         self.device = resolve_device(learner.device)
         self.policy: SquashedGaussianActor | DeterministicActor = (
-            DeterministicActor(obs_space, act_space, policy, td3.exploration_noise) if learner.algorithm == "td3"
+            DeterministicActor(obs_space, act_space, policy, td3.exploration_noise) if is_td3
             else SquashedGaussianActor(obs_space, act_space, policy)).to(self.device)
         self.reward_learner = reward_learner() if reward_learner is not None else None
         if self.reward_learner is not None:
@@ -65,9 +66,8 @@ class OffPolicyLearner:
         # a reward learner with absorbing states keeps indicator-augmented rows (and their self-loops) in the buffer
         self.augment = getattr(self.reward_learner, "augment", None)
         absorbing = self.augment is not None
-        self.algorithm = TD3(self.policy, td3, policy, seed=seed, absorbing=absorbing) \
-            if learner.algorithm == "td3" else SAC(self.policy, sac, policy, seed=seed, absorbing=absorbing)
-        self.buffer = ReplayBuffer(self.offpolicy.buffer_size, self.policy.obs_dim + int(self.augment is not None),
+        self.algorithm = (TD3 if is_td3 else SAC)(self.policy, self.offpolicy, policy, seed=seed, absorbing=absorbing)
+        self.buffer = ReplayBuffer(self.offpolicy.buffer_size, self.policy.obs_dim + int(absorbing),
                                    self.policy.act_dim)
         self.rng = np.random.default_rng(seed)
         self.version = 0
@@ -114,7 +114,7 @@ class OffPolicyLearner:
         return {f: torch.from_numpy(b[f]).to(self.device) for f in FIELDS}
 
     def train_reward_learner(self) -> dict[str, float]:
-        """One schedule of the reward learner on a uniform replay sample of ``sac.reward_rows`` rows (0:
+        """One schedule of the reward learner on a uniform replay sample of ``reward_rows`` rows (0:
         ``learner.train_batch_size``) against the expert data (DAC's discriminator step)."""
         b = self.buffer.sample(self.offpolicy.reward_rows or self.config.train_batch_size, self.rng)
         batch = Transitions(obs=b["obs"], actions=b["actions"], next_obs=b["next_obs"], done=b["terminated"] > 0.5)

@@ -46,8 +46,7 @@ class TD3Config(OffPolicyConfig):
 def smoothed_target_action(mu_next: torch.Tensor, eps: torch.Tensor, sigma: float, c: float,
                            center: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
     """a' = clip(mu'(s') + h clip(sigma eps, -c, c), low, high), eps ~ N(0, I) (target policy smoothing)."""
-    a = mu_next + scale * torch.clamp(sigma * eps, -c, c)
-    return torch.max(torch.min(a, center + scale), center - scale)
+    return torch.clamp(mu_next + scale * torch.clamp(sigma * eps, -c, c), center - scale, center + scale)
 
 
 def clipped_double_q_target(rewards: torch.Tensor, terminated: torch.Tensor, q1_next: torch.Tensor,
@@ -110,7 +109,7 @@ class TD3:
         metrics = {"critic_loss": float(loss_q.detach()), "q_mean": float(q1.detach().mean())}
         if self.critic_steps % c.policy_delay == 0:
             self.critic.requires_grad_(False)       # the actor's step moves only the actor
-            q1_pi = self.critic.q1(torch.cat([b["obs"], self.actor(obs)], -1)).squeeze(-1)
+            q1_pi = self.critic.first(b["obs"], self.actor(obs))
             loss_pi = deterministic_actor_loss(q1_pi if live is None else q1_pi[live])
             self.actor_opt.zero_grad()
             loss_pi.backward()
