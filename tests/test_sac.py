@@ -17,7 +17,7 @@ from distirl.jobs.training import resolve_config
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import SquashedGaussianActor
 from distirl.rl.offpolicy import OffPolicyLearner, gradient_steps_owed, make_learner
-from distirl.rl.offpolicy_config import polyak_update
+from distirl.rl.offpolicy_config import halved_lr, polyak_update
 from distirl.rl.replay import ReplayBuffer
 from distirl.rl.sac import actor_loss, critic_loss, soft_bellman_target, temperature_loss
 from distirl.types import Fragment
@@ -150,9 +150,10 @@ def pendulum_fragment(steps: int, actor_id: int, seq: int, rng: np.random.Genera
                     episode_lengths=np.zeros(0, np.int64), policy_version=0, actor_id=actor_id, seq=seq)
 
 
-def small_learner(ratio: float = 0.5) -> OffPolicyLearner:
+def small_learner(ratio: float = 0.5, *overrides: str) -> OffPolicyLearner:
     _, cfg = resolve_config("configs/sac_pendulum.yaml", ["sac.learning_starts=300", f"sac.updates_per_step={ratio}",
-                                                          "sac.batch_size=32", "learner.train_batch_size=100"])
+                                                          "sac.batch_size=32", "learner.train_batch_size=100",
+                                                          *overrides])
     return make_learner(**backend_kwargs(cfg, 1)[0])
 
 
@@ -165,6 +166,25 @@ def test_replay_ratio_holds_whatever_the_fragment_sizes(sizes, one_torch_thread)
             learner.update()
     learner.update()
     assert learner.gradient_steps == int(0.5 * (sum(sizes) - 300))
+
+
+def test_halved_lr_is_a_staircase():
+    assert [halved_lr(1e-3, k, 100) for k in (0, 99, 100, 199, 200, 450)] == [1e-3, 1e-3, 5e-4, 5e-4, 2.5e-4, 6.25e-5]
+    assert halved_lr(1e-3, 10**9, 0) == 1e-3
+
+
+def test_actor_lr_halves_by_gradient_step_and_the_critics_keep_theirs(one_torch_thread):
+    learner, rng = small_learner(1.0, "sac.actor_lr_halving=120", "sac.lr=0.001"), np.random.default_rng(0)
+    seen: list[float] = []
+    step = learner.algorithm.update
+    learner.algorithm.update = lambda b: (seen.append(learner.algorithm.actor_opt.param_groups[0]["lr"]), step(b))[1]
+    for k in range(12):                     # 600 steps: 300 gradient steps after 300 random ones
+        learner.add(pendulum_fragment(50, 0, k, rng))
+        if learner.ready():
+            metrics = learner.update()
+    assert seen == [halved_lr(1e-3, i, 120) for i in range(300)] and seen[-1] == 2.5e-4
+    assert metrics["actor_lr"] == 2.5e-4
+    assert learner.algorithm.critic_opt.param_groups[0]["lr"] == 1e-3
 
 
 def test_checkpoint_resumes_bitwise(one_torch_thread):
@@ -188,6 +208,8 @@ def test_checkpoint_resumes_bitwise(one_torch_thread):
 def test_config_errors_name_the_setting(tmp_path, capsys):
     with pytest.raises(ConfigError, match="sac.batch_size"):
         resolve_config("configs/sac_pendulum.yaml", ["sac.buffer_size=10"])
+    with pytest.raises(ConfigError, match="sac.actor_lr_halving"):
+        resolve_config("configs/sac_pendulum.yaml", ["sac.actor_lr_halving=-1"])
     with pytest.raises(ConfigError, match="job 'sac' needs learner.algorithm: sac"):
         resolve_config("configs/sac_pendulum.yaml", ["learner.algorithm=ppo"])
     with pytest.raises(ConfigError, match="learner.algorithm: sac"):          # a sac section PPO would ignore

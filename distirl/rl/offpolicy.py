@@ -17,7 +17,7 @@ from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import DeterministicActor, PolicyKind, SquashedGaussianActor
 from distirl.rl.learner import EvalConfig, Learner, LearnerConfig, RewardLearner, evaluate_policy, reward_transitions
-from distirl.rl.offpolicy_config import OffPolicyConfig
+from distirl.rl.offpolicy_config import OffPolicyConfig, halved_lr
 from distirl.rl.replay import FIELDS, ReplayBuffer
 from distirl.rl.sac import SAC, SACConfig
 from distirl.rl.td3 import TD3, TD3Config
@@ -129,11 +129,15 @@ class OffPolicyLearner:
         reward_metrics = self.train_reward_learner() if self.reward_learner is not None else {}
         sums: dict[str, float] = {}
         counts: dict[str, int] = {}
-        for _ in range(n):
+        c = self.offpolicy
+        for i in range(n):
+            for group in self.algorithm.actor_opt.param_groups:
+                group["lr"] = halved_lr(c.lr, self.gradient_steps + i, c.actor_lr_halving)
             for k, v in self.algorithm.update(self.minibatch()).items():
                 sums[k], counts[k] = sums.get(k, 0.0) + v, counts.get(k, 0) + 1
         metrics = {k: v / counts[k] for k, v in sums.items()} | reward_metrics  # TD3's actor reports every d steps
         self.gradient_steps += n
+        metrics["actor_lr"] = self.algorithm.actor_opt.param_groups[0]["lr"]
         self.trained_steps += self.pending_steps
         self.version += 1
         learning = max(1, self.env_steps - self.offpolicy.learning_starts)

@@ -18,6 +18,9 @@ class OffPolicyConfig:
 
     lr: float = 3e-4
     """Adam step size of every network (and of SAC's temperature)."""
+    actor_lr_halving: int = 0
+    """The actor's step size is halved every this many gradient steps (the DAC reference's schedule: 100,000);
+    0 keeps it at ``lr``."""
     gamma: float = 0.99
     """Discount factor."""
     tau: float = 0.005
@@ -45,11 +48,18 @@ class OffPolicyConfig:
             raise ValueError(f"{s}.gamma and {s}.tau must be in (0, 1], got {self.gamma}, {self.tau}")
         if self.lr <= 0 or self.updates_per_step <= 0:
             raise ValueError(f"{s}.lr and {s}.updates_per_step must be > 0")
+        if self.actor_lr_halving < 0:
+            raise ValueError(f"{s}.actor_lr_halving must be >= 0 (0: constant), got {self.actor_lr_halving}")
         if self.reward_rows < 0:
             raise ValueError(f"{s}.reward_rows must be >= 0, got {self.reward_rows}")
         if self.batch_size < 1 or self.buffer_size < self.batch_size or self.learning_starts < 0:
             raise ValueError(f"{s}.batch_size ({self.batch_size}) must be >= 1 and at most {s}.buffer_size "
                              f"({self.buffer_size}); {s}.learning_starts must be >= 0")
+
+
+def halved_lr(lr: float, step: int, every: int) -> float:
+    """Staircase decay: ``lr * 0.5 ** floor(step / every)``; ``every = 0`` keeps ``lr``."""
+    return lr if every == 0 else lr * 0.5 ** (step // every)
 
 
 @torch.no_grad()
