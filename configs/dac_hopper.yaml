@@ -1,6 +1,7 @@
-# Discriminator-actor-critic on Hopper-v5 (Kostrikov et al. 2019): SAC at configs/sac_hopper.yaml's settings, the
-# GAIL discriminator (gradient penalty, reward -logit D) relabelling replay samples, absorbing states, 4 expert
-# trajectories subsampled 1 in 20. Target: normalised score >= 0.9 within 200k env steps.
+# Discriminator-actor-critic on Hopper-v5 (Kostrikov et al. 2019): SAC at configs/sac_hopper.yaml's settings with the
+# reference's actor step size halved every 100k gradient steps, the GAIL discriminator (the paper's WGAN-GP penalty on
+# interpolates, reward -logit D) relabelling replay samples, absorbing states, 4 expert trajectories subsampled 1 in
+# 20. Target: normalised score >= 0.9 within 200k env steps.
 job: dac
 run:
   name: dac-hopper
@@ -21,6 +22,7 @@ sac:
   lr: 0.0003
   batch_size: 256
   learning_starts: 10000
+  actor_lr_halving: 100000
 adversarial:
   disc_updates: 1
   absorbing: true
@@ -33,6 +35,7 @@ gail:
   hidden: [100, 100]
   reward_form: logit
   grad_penalty: 10.0
+  grad_penalty_form: interpolates
   lr: 0.001
 eval:
   every_updates: 40

@@ -180,7 +180,7 @@ def test_config_errors_name_the_setting():
         resolve_config("configs/td3_pendulum.yaml", ["sac.lr=0.1"])
     with pytest.raises(ConfigError, match="job 'td3' needs learner.algorithm: td3"):
         resolve_config("configs/td3_pendulum.yaml", ["learner.algorithm=sac"])
-    _, cfg = resolve_config("configs/dac_hopper.yaml", ["learner.algorithm=td3"])     # DAC takes either learner
+    _, cfg = resolve_config("configs/dac_halfcheetah.yaml", ["learner.algorithm=td3"])     # DAC takes either learner
     assert cfg.learner.algorithm == "td3"
 
 
