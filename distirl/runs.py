@@ -64,6 +64,7 @@ class RunFolder:
         self._columns: list[str] = list(self.rows[0].keys()) if self.rows else []
         self._tb = None
         self._tensorboard = tensorboard
+        self._purge_step: int | None = None
         self.started = time.time()
 
     @classmethod
@@ -86,6 +87,18 @@ class RunFolder:
 
     def _read_rows(self) -> list[dict[str, Any]]:
         return read_rows(self.metrics_path) if self.metrics_path.exists() else []
+
+    def rewind(self, step: int) -> float:
+        """Drop the rows logged after ``step`` (work a resumed run discards and redoes from its checkpoint there;
+        TensorBoard purges its events after it the same way) and return the seconds of training logged up to it (the
+        largest ``wall_s`` kept; 0 when none), from which the resumed run's ``wall_s`` continues."""
+        kept = [r for r in self.rows if not _finite(r.get("step")) or r["step"] <= step]
+        if len(kept) != len(self.rows):
+            self.rows = kept
+            self._rewrite_csv()
+        self._purge_step = step + 1
+        walls = [float(r["wall_s"]) for r in self.rows if _finite(r.get("wall_s"))]
+        return max(walls, default=0.0)
 
     def write_config(self, data: Mapping[str, Any]) -> None:
         """Write the resolved config as ``config.yaml``."""
@@ -121,7 +134,7 @@ class RunFolder:
         if self._tb is None:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._tb = SummaryWriter(str(self.path / "tb"))
+            self._tb = SummaryWriter(str(self.path / "tb"), purge_step=self._purge_step)
         return self._tb
 
     def write_summary(self, summary: Mapping[str, Any], status: str = "completed") -> dict[str, Any]:

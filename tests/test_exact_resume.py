@@ -15,6 +15,7 @@ import distirl.envs  # noqa: F401  (registers the distirl/ ids)
 from distirl.envs.snapshot import SnapshotError, env_state, set_env_state
 from distirl.jobs import JobContext
 from distirl.jobs.training import run_training
+from distirl.lifecycle import previous_path
 from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
 from distirl.runs import RunFolder
 
@@ -91,6 +92,31 @@ def test_resumed_serial_run_matches_the_uninterrupted_one(algorithm, tmp_path, o
     last_b = load_checkpoint((resumed / "checkpoints" / "last.pt").read_bytes())
     assert last_a["sampling"]["exact"]
     _assert_same_tree(last_a, last_b)
+
+
+def test_a_run_killed_after_its_checkpoint_resumes_without_the_rows_it_redoes(tmp_path, one_torch_thread):
+    """A run killed some updates after its last checkpoint: the resumed run drops the rows logged after it (and
+    redoes them), its wall time continues from the checkpoint's, and its rows equal the uninterrupted run's."""
+    config, sets, per_update = RUNS["ppo"]
+    sets = [*sets, *COMMON]
+    straight = _train(config, [*sets, f"run.total_env_steps={6 * per_update}"], tmp_path, "straight")
+    killed = _train(config, [*sets, f"run.total_env_steps={5 * per_update}"], tmp_path, "killed")
+    ckpt = killed / "checkpoints" / "last.pt"
+    ckpt.write_bytes(previous_path(ckpt).read_bytes())          # the checkpoint of update 4: update 5 is lost
+    assert load_checkpoint(ckpt.read_bytes())["version"] == 4
+    before = RunFolder(killed, tensorboard=False).rows
+    assert max(r["step"] for r in before) == 5 * per_update
+    wall_at_4 = max(r["wall_s"] for r in before if r["step"] <= 4 * per_update and r.get("wall_s") is not None)
+    _train(config, [f"run.total_env_steps={6 * per_update}"], tmp_path, "killed", resume=killed)
+
+    rows = RunFolder(killed, tensorboard=False).rows
+    updates = [r["step"] for r in rows if r.get("batch_steps") is not None]       # one row per update
+    assert updates == sorted(set(updates)), "rows of the lost update are still in metrics.csv"
+    assert _rows(killed) == _rows(straight)
+    later = [r["wall_s"] for r in rows if r["step"] > 4 * per_update]
+    assert later and all(w > wall_at_4 for w in later), (wall_at_4, later)
+    assert all(r.get("wall_s") is not None for r in rows if r.get("eval_return") is not None), "an evaluation " \
+        "row without its wall time"
 
 
 def test_checkpoint_of_an_unsupported_env_says_so(tmp_path, caplog, one_torch_thread, monkeypatch):

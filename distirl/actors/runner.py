@@ -228,20 +228,22 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     summary so far.
 
     With ``resume``, the backend restores ``last.pt`` and the update count (the cadence of ``eval.every_updates``
-    and ``run.checkpoint_every``) continues from its policy version, one per update. The serial backend then
-    continues bit for bit (:mod:`distirl.actors.serial`); the Ray backend restores the learner only: its workers
-    are separate, asynchronous processes that start fresh episodes."""
+    and ``run.checkpoint_every``) continues from its policy version, one per update; the rows logged after the
+    checkpoint are dropped (those updates are redone) and ``wall_s`` goes on from the checkpoint's. The serial
+    backend then continues bit for bit (:mod:`distirl.actors.serial`); the Ray backend restores the learner only:
+    its workers are separate, asynchronous processes that start fresh episodes."""
     raise_on_signals()          # again: joining Ray may have replaced the handlers
     run = cfg.run
     ckpt = folder.checkpoints / "last.pt"
-    updates0 = 0
+    updates0, env_steps0, wall0 = 0, 0, 0.0
     if resume is not None:
         data, tree = _read_checkpoint(ckpt)
         backend.load_state(data)
-        updates0 = int(tree.get("version", 0))
+        updates0, env_steps0 = int(tree.get("version", 0)), int(tree.get("env_steps", 0))
+        if "env_steps" in tree:                 # every learner's checkpoint has it
+            wall0 = folder.rewind(env_steps0)   # rows after the checkpoint are redone; wall_s continues
         del data, tree
     start = time.perf_counter()
-    env_steps0 = int(folder.rows[-1]["env_steps"] or 0) if resume is not None and folder.rows else 0
     bar = _progress(run.total_env_steps, env_steps0, progress)
     metrics: dict[str, Any] = {}
     best, best_at = best_logged_eval(folder.rows) if resume is not None else (-math.inf, (env_steps0, 0))
@@ -254,7 +256,7 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
             updates += 1
             env_steps = int(metrics["env_steps"])
             elapsed = time.perf_counter() - start
-            metrics["wall_s"] = elapsed
+            metrics["wall_s"] = wall0 + elapsed
             metrics["env_steps_per_s"] = (env_steps - env_steps0) / max(elapsed, 1e-9)
             if updates % cfg.eval.every_updates == 0:
                 evals.request(int(metrics["policy_version"]), env_steps)
@@ -278,7 +280,8 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
         wall = time.perf_counter() - start
         done = evals.collect(wait=True)
         if done is not None:
-            folder.log(env_steps, {"eval_return": done[0], "eval_policy_version": done[1], "eval_env_steps": done[2]})
+            folder.log(env_steps, {"eval_return": done[0], "eval_policy_version": done[1], "eval_env_steps": done[2],
+                                   "wall_s": wall0 + wall})
         final_eval = backend.evaluate()
         write_atomic(ckpt, backend.state())
     except KeyboardInterrupt as caught:         # SIGINT / SIGTERM (through Ray's wait as a plain KeyboardInterrupt)
@@ -295,7 +298,8 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
             bar.close()
     version = int(metrics.get("policy_version", 0))
     evals.note(final_eval, env_steps, version)
-    folder.log(env_steps, {"env_steps": env_steps, "eval_return": final_eval, "policy_version": version})
+    folder.log(env_steps, {"env_steps": env_steps, "eval_return": final_eval, "policy_version": version,
+                           "wall_s": wall0 + wall})
     folder.plot("eval_return", x="step", title=f"{cfg.job} on {cfg.env.id}")
     return _summary(cfg, backend, metrics, eval_return=final_eval, best=evals.best, best_at=evals.best_at,
                     env_steps=env_steps, env_steps0=env_steps0, wall=wall, updates=updates - updates0)
