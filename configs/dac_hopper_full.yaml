@@ -1,5 +1,6 @@
-# configs/dac_hopper.yaml on all 25 shipped expert trajectories, none subsampled (25,000 transitions; the regime that
-# favours behavioural cloning). Target: normalised score >= 0.9 within 200k env steps.
+# configs/dac_hopper.yaml's first settings (the zero-centred gradient penalty, a constant step size) on all 25 shipped
+# expert trajectories, none subsampled (25,000 transitions; the regime that favours behavioural cloning). Target:
+# normalised score >= 0.9 within 200k env steps.
 job: dac
 run:
   name: dac-hopper-full

@@ -1,0 +1,40 @@
+# configs/dac_halfcheetah.yaml on all 25 shipped expert trajectories, none subsampled (25,000 transitions; the
+# regime that favours behavioural cloning). Target: normalised score >= 0.9 within 500k env steps.
+job: dac
+run:
+  name: dac-halfcheetah-full
+  total_env_steps: 500000
+  checkpoint_every: 40
+env:
+  id: HalfCheetah-v5
+  num_envs: 1
+rollout:
+  fragment_length: 50
+learner:
+  algorithm: sac
+  train_batch_size: 250
+policy:
+  hidden: [256, 256]
+  activation: relu
+sac:
+  lr: 0.0003
+  batch_size: 256
+  learning_starts: 10000
+adversarial:
+  disc_updates: 1
+  absorbing: true
+imitation:
+  demos: data/demos/halfcheetah-v5.npz
+  num_trajectories: 25
+  subsample: 1
+  target_score: 0.9
+gail:
+  hidden: [100, 100]
+  reward_form: logit
+  grad_penalty: 10.0
+  lr: 0.001
+eval:
+  every_updates: 40
+  episodes: 10
+workers:
+  num_workers: 1
