@@ -239,10 +239,9 @@ def train(backend: Backend, cfg: RLJobConfig, folder: Any, *, resume: Path | Non
     if resume is not None:
         data, tree = _read_checkpoint(ckpt)
         backend.load_state(data)
-        updates0, env_steps0 = int(tree.get("version", 0)), int(tree.get("env_steps", 0))
-        if "env_steps" in tree:                 # every learner's checkpoint has it
-            wall0 = folder.rewind(env_steps0)   # rows after the checkpoint are redone; wall_s continues
+        updates0, env_steps0 = int(tree["version"]), int(tree["env_steps"])     # load_state checked both
         del data, tree
+        wall0 = folder.rewind(env_steps0)       # rows after the checkpoint are redone; wall_s continues
     start = time.perf_counter()
     bar = _progress(run.total_env_steps, env_steps0, progress)
     metrics: dict[str, Any] = {}
