@@ -1,0 +1,55 @@
+"""bench.gait: the forward-velocity column, and per-episode rows against a plain loop over the simulator's state."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.gait import episode_rows, forward_velocity_column
+from distirl.config import ConfigError
+from distirl.envs.make import EnvConfig, make_env
+
+
+class ConstantPolicy:
+    """Always the same action (the interface bench.gait drives)."""
+
+    def __init__(self, action: np.ndarray) -> None:
+        self.action = action
+
+    def act(self, obs: np.ndarray, deterministic: bool = False):
+        return self.action[None], np.zeros(1), np.zeros(1)
+
+
+@pytest.mark.parametrize("env_id", ["Hopper-v5", "HalfCheetah-v5"])
+def test_the_column_is_the_torso_x_velocity(env_id):
+    env = make_env(EnvConfig(id=env_id))
+    column = forward_velocity_column(env, env_id)
+    env.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = env.step(env.action_space.sample())
+        assert obs[column] == pytest.approx(float(env.unwrapped.data.qvel[0]), rel=1e-6, abs=1e-9)
+    env.close()
+
+
+def test_episode_rows_match_a_plain_loop():
+    env = make_env(EnvConfig(id="Hopper-v5"))
+    policy = ConstantPolicy(np.array([0.3, -0.2, 0.5], np.float32))
+    rows = episode_rows(policy, env, forward_velocity_column(env, "Hopper-v5"), episodes=2, first_seed=7)
+    for i, row in enumerate(rows):
+        env.reset(seed=7 + i)
+        speeds, total, done = [float(env.unwrapped.data.qvel[0])], 0.0, False
+        while not done:
+            _, r, term, trunc, _ = env.step(policy.action)
+            total += float(r)
+            done = term or trunc
+            if not done:
+                speeds.append(float(env.unwrapped.data.qvel[0]))
+        assert row["length"] == len(speeds) and row["return"] == pytest.approx(total)
+        assert row["forward_velocity"] == pytest.approx(np.mean(speeds), rel=1e-5)
+    env.close()
+
+
+def test_an_env_without_a_forward_velocity_column_is_named():
+    env = make_env(EnvConfig(id="Pendulum-v1"))
+    with pytest.raises(ConfigError, match="Pendulum-v1"):
+        forward_velocity_column(env, "Pendulum-v1")
+    env.close()
