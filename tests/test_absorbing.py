@@ -3,6 +3,7 @@ a termination in GAE, the reward learner wrapper, subsampled demonstrations, DAC
 buffer, and DAC learning InvertedPendulum-v5 from 4 subsampled trajectories."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -152,8 +153,10 @@ def test_dac_config_rules_name_the_setting():
         resolve_config("configs/dac_invertedpendulum.yaml", ["imitation.bc_warm_start=true"])
     with pytest.raises(ConfigError, match="imitation.subsample"):
         resolve_config("configs/dac_invertedpendulum.yaml", ["imitation.subsample=0"])
-    with pytest.raises(ConfigError, match="sac.reward_rows must be >= 0"):
+    with pytest.raises(ConfigError, match="sac.reward_rows and sac.reward_window must be >= 0"):
         resolve_config("configs/dac_invertedpendulum.yaml", ["sac.reward_rows=-1"])
+    with pytest.raises(ConfigError, match="sac.reward_rows and sac.reward_window must be >= 0"):
+        resolve_config("configs/dac_invertedpendulum.yaml", ["sac.reward_window=-5"])
     with pytest.raises(ConfigError, match="job: vail"):                  # dac's discriminator is GAIL's
         resolve_config("configs/dac_invertedpendulum.yaml", ["vail.lr=0.1"])
 
@@ -204,3 +207,28 @@ def test_dac_discriminator_trains_on_sac_reward_rows_of_replay(one_torch_thread,
     learner.add(one_env_fragment([1.0] * 50, [False] * 50, [False] * 50))
     learner.update()
     assert len(sizes) == steps and sum(sizes) == (rows or 50) and max(sizes) == 32   # minibatches of 32 over them
+
+
+def test_dac_discriminator_takes_its_policy_rows_from_the_newest_reward_window(one_torch_thread):
+    sets = ["sac.learning_starts=0", "sac.batch_size=16", "learner.train_batch_size=50", "sac.reward_rows=400",
+            "sac.reward_window=50"]
+    _, cfg = resolve_config("configs/dac_invertedpendulum.yaml", sets)
+    factory = lambda: im.make_reward_learner("dac", obs_dim=4, act_dim=1, discrete=False, config=cfg.gail,  # noqa: E731
+                                             schedule=cfg.adversarial, expert=pendulum_expert(), seed=0)
+    learner = make_learner(**backend_kwargs(cfg, 1, dict(reward_learner=factory))[0])
+    inner, seen = learner.reward_learner.inner, []
+    step = inner.train_step
+
+    def recorded(policy, expert, weight=1.0):
+        seen.append(policy.obs[:, 0].copy())
+        return step(policy, expert, weight)
+
+    inner.train_step = recorded
+    old, new = one_env_fragment([1.0] * 50, [False] * 50, [False] * 50), one_env_fragment([1.0] * 50, [False] * 50,
+                                                                                          [False] * 50)
+    new = dataclasses.replace(new, obs=new.obs + 100.0, next_obs=new.next_obs + 100.0)
+    learner.add(old)
+    learner.add(new)
+    learner.update()
+    rows = np.concatenate(seen)
+    assert len(rows) == 400 and rows.min() > 90.0                  # none of the older fragment's rows

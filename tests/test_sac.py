@@ -135,6 +135,20 @@ def test_replay_buffer_is_a_ring_of_the_newest_transitions():
         ReplayBuffer(50, 3, 1).load_state(state)
 
 
+@pytest.mark.parametrize("capacity,added", [(50, 30), (50, 173)])       # not yet full, and wrapped round
+def test_replay_sample_from_the_newest_rows_only(capacity, added):
+    buf, labels = ReplayBuffer(capacity, 1, 1), np.arange(added, dtype=np.float32)
+    for chunk in np.array_split(labels, 7):
+        buf.add(chunk[:, None], np.zeros((len(chunk), 1), np.float32), chunk, chunk[:, None], np.zeros(len(chunk)))
+    held = labels[-capacity:]                           # what a plain list of the newest rows holds
+    for newest in (1, 10, 29):
+        got = buf.sample(2000, np.random.default_rng(3), newest=newest)["rewards"]
+        assert set(got.tolist()) == set(held[-newest:].tolist())    # every one of the newest, nothing older
+    plain, whole = buf.sample(64, np.random.default_rng(4)), buf.sample(64, np.random.default_rng(4), newest=10**6)
+    np.testing.assert_array_equal(plain["index"], whole["index"])  # a window of the whole buffer is the plain draw
+    np.testing.assert_array_equal(plain["index"], buf.sample(64, np.random.default_rng(4), newest=0)["index"])
+
+
 def test_gradient_steps_owed_counts_steps_past_learning_starts():
     assert gradient_steps_owed(0, 100, 150, 1.0) == 0
     assert gradient_steps_owed(100, 200, 150, 1.0) == 50

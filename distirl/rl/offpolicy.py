@@ -115,8 +115,10 @@ class OffPolicyLearner:
 
     def train_reward_learner(self) -> dict[str, float]:
         """One schedule of the reward learner on a uniform replay sample of ``reward_rows`` rows (0:
-        ``learner.train_batch_size``) against the expert data (DAC's discriminator step)."""
-        b = self.buffer.sample(self.offpolicy.reward_rows or self.config.train_batch_size, self.rng)
+        ``learner.train_batch_size``; from the newest ``reward_window`` when set) against the expert data (DAC's
+        discriminator step)."""
+        c = self.offpolicy
+        b = self.buffer.sample(c.reward_rows or self.config.train_batch_size, self.rng, newest=c.reward_window)
         batch = Transitions(obs=b["obs"], actions=b["actions"], next_obs=b["next_obs"], done=b["terminated"] > 0.5)
         if self.augment is None:
             return self.reward_learner.update(batch, None)

@@ -41,6 +41,10 @@ class OffPolicyConfig:
     """Replay rows drawn (uniformly) as the policy batch of each reward-learner schedule, one per policy version
     (DAC's discriminator: one pass of ``gail.minibatch_size`` steps over them); 0: ``learner.train_batch_size``.
     The DAC reference's one discriminator step of 100 per env step is ``100 * learner.train_batch_size`` here."""
+    reward_window: int = 0
+    """Those rows come from the newest this many transitions in the buffer, so the discriminator tells the expert
+    from the recent policies rather than from every policy since the start; 0: from the whole buffer (the DAC
+    reference)."""
 
     def __post_init__(self) -> None:
         s = self.section
@@ -50,8 +54,9 @@ class OffPolicyConfig:
             raise ValueError(f"{s}.lr and {s}.updates_per_step must be > 0")
         if self.actor_lr_halving < 0:
             raise ValueError(f"{s}.actor_lr_halving must be >= 0 (0: constant), got {self.actor_lr_halving}")
-        if self.reward_rows < 0:
-            raise ValueError(f"{s}.reward_rows must be >= 0, got {self.reward_rows}")
+        if self.reward_rows < 0 or self.reward_window < 0:
+            raise ValueError(f"{s}.reward_rows and {s}.reward_window must be >= 0, got {self.reward_rows}, "
+                             f"{self.reward_window}")
         if self.batch_size < 1 or self.buffer_size < self.batch_size or self.learning_starts < 0:
             raise ValueError(f"{s}.batch_size ({self.batch_size}) must be >= 1 and at most {s}.buffer_size "
                              f"({self.buffer_size}); {s}.learning_starts must be >= 0")

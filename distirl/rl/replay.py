@@ -46,11 +46,15 @@ class ReplayBuffer:
         self.size = min(self.capacity, self.size + n)
         self.added += n
 
-    def sample(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """``n`` transitions drawn uniformly with replacement, by field name (plus their indices ``index``)."""
+    def sample(self, n: int, rng: np.random.Generator, newest: int = 0) -> dict[str, np.ndarray]:
+        """``n`` transitions drawn uniformly with replacement, by field name (plus their indices ``index``); from
+        the ``newest`` most recently added ones only when 0 < ``newest`` < the rows held."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = rng.integers(0, self.size, n)
+        if 0 < newest < self.size:
+            idx = (self.cursor - 1 - rng.integers(0, newest, n)) % self.capacity
+        else:
+            idx = rng.integers(0, self.size, n)
         out = {f: getattr(self, f)[idx] for f in FIELDS}
         out["index"] = idx
         return out
