@@ -188,31 +188,11 @@ def test_dac_imitates_inverted_pendulum_from_four_subsampled_trajectories(tmp_pa
     assert s["best_normalized_score"] >= 0.9, s
 
 
-@pytest.mark.parametrize("rows,steps", [(0, 2), (120, 4)])
-def test_dac_discriminator_trains_on_sac_reward_rows_of_replay(one_torch_thread, rows, steps):
-    sets = ["sac.learning_starts=0", "sac.batch_size=16", "learner.train_batch_size=50", "gail.minibatch_size=32",
-            f"sac.reward_rows={rows}"]
-    _, cfg = resolve_config("configs/dac_invertedpendulum.yaml", sets)
-    factory = lambda: im.make_reward_learner("dac", obs_dim=4, act_dim=1, discrete=False, config=cfg.gail,  # noqa: E731
-                                             schedule=cfg.adversarial, expert=pendulum_expert(), seed=0)
-    learner = make_learner(**backend_kwargs(cfg, 1, dict(reward_learner=factory))[0])
-    inner, sizes = learner.reward_learner.inner, []
-    step = inner.train_step
-
-    def counted(policy, expert, weight=1.0):
-        sizes.append(len(policy))
-        return step(policy, expert, weight)
-
-    inner.train_step = counted
-    learner.add(one_env_fragment([1.0] * 50, [False] * 50, [False] * 50))
-    learner.update()
-    assert len(sizes) == steps and sum(sizes) == (rows or 50) and max(sizes) == 32   # minibatches of 32 over them
-
-
-def test_dac_discriminator_takes_its_policy_rows_from_the_newest_reward_window(one_torch_thread):
-    sets = ["sac.learning_starts=0", "sac.batch_size=16", "learner.train_batch_size=50", "sac.reward_rows=400",
-            "sac.reward_window=50"]
-    _, cfg = resolve_config("configs/dac_invertedpendulum.yaml", sets)
+def dac_learner_recording_policy_rows(sets: list[str]) -> tuple[object, list[Transitions]]:
+    """A DAC learner of the InvertedPendulum config with ``sets``, and the list that collects the policy rows of
+    each discriminator step it takes."""
+    _, cfg = resolve_config("configs/dac_invertedpendulum.yaml", ["sac.learning_starts=0", "sac.batch_size=16",
+                                                                 "learner.train_batch_size=50", *sets])
     factory = lambda: im.make_reward_learner("dac", obs_dim=4, act_dim=1, discrete=False, config=cfg.gail,  # noqa: E731
                                              schedule=cfg.adversarial, expert=pendulum_expert(), seed=0)
     learner = make_learner(**backend_kwargs(cfg, 1, dict(reward_learner=factory))[0])
@@ -220,15 +200,27 @@ def test_dac_discriminator_takes_its_policy_rows_from_the_newest_reward_window(o
     step = inner.train_step
 
     def recorded(policy, expert, weight=1.0):
-        seen.append(policy.obs[:, 0].copy())
+        seen.append(policy)
         return step(policy, expert, weight)
 
     inner.train_step = recorded
-    old, new = one_env_fragment([1.0] * 50, [False] * 50, [False] * 50), one_env_fragment([1.0] * 50, [False] * 50,
-                                                                                          [False] * 50)
-    new = dataclasses.replace(new, obs=new.obs + 100.0, next_obs=new.next_obs + 100.0)
-    learner.add(old)
-    learner.add(new)
+    return learner, seen
+
+
+@pytest.mark.parametrize("rows,steps", [(0, 2), (120, 4)])
+def test_dac_discriminator_trains_on_sac_reward_rows_of_replay(one_torch_thread, rows, steps):
+    learner, seen = dac_learner_recording_policy_rows(["gail.minibatch_size=32", f"sac.reward_rows={rows}"])
+    learner.add(one_env_fragment([1.0] * 50, [False] * 50, [False] * 50))
     learner.update()
-    rows = np.concatenate(seen)
+    sizes = [len(p) for p in seen]
+    assert len(sizes) == steps and sum(sizes) == (rows or 50) and max(sizes) == 32   # minibatches of 32 over them
+
+
+def test_dac_discriminator_takes_its_policy_rows_from_the_newest_reward_window(one_torch_thread):
+    learner, seen = dac_learner_recording_policy_rows(["sac.reward_rows=400", "sac.reward_window=50"])
+    old, new = (one_env_fragment([1.0] * 50, [False] * 50, [False] * 50) for _ in range(2))
+    learner.add(old)
+    learner.add(dataclasses.replace(new, obs=new.obs + 100.0, next_obs=new.next_obs + 100.0))
+    learner.update()
+    rows = np.concatenate([p.obs[:, 0] for p in seen])
     assert len(rows) == 400 and rows.min() > 90.0                  # none of the older fragment's rows
