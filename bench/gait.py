@@ -22,12 +22,9 @@ from typing import Any
 import numpy as np
 
 from distirl.config import ConfigError
-from distirl.envs.make import as_float32, make_env, spaces_of
-from distirl.jobs.imitation import load_checkpoint_weights, load_job_demos
-from distirl.jobs.training import resolve_config
-from distirl.nets.checkpoint import load_checkpoint
-from distirl.nets.squashed import make_policy
-from distirl.rl.offpolicy import policy_kind
+from distirl.envs.make import make_env
+from distirl.jobs.imitation import checkpoint_policy, load_job_demos
+from distirl.rl.learner import play_episodes
 
 FORWARD_TASKS = ("Hopper", "Walker2d", "HalfCheetah")
 """Env families whose observation holds the torso's x velocity at column ``nq - 1``."""
@@ -43,36 +40,22 @@ def forward_velocity_column(env: Any, env_id: str) -> int:
 
 
 def episode_rows(policy: Any, env: Any, column: int, *, episodes: int, first_seed: int) -> list[dict[str, float]]:
-    """Return, length and mean forward velocity of ``episodes`` deterministic episodes, episode i seeded
-    ``first_seed + i``."""
-    rows = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=first_seed + i)
-        total, speeds, done = 0.0, [], False
-        while not done:
-            speeds.append(float(obs[column]))
-            a, _, _ = policy.act(as_float32(obs)[None], deterministic=True)
-            obs, r, term, trunc, _ = env.step(np.clip(a[0], env.action_space.low, env.action_space.high))
-            total += float(r)
-            done = term or trunc
-        rows.append({"return": total, "length": len(speeds), "forward_velocity": float(np.mean(speeds))})
-    return rows
+    """Return, length and mean forward velocity of the deterministic episodes that training's evaluation plays
+    (:func:`~distirl.rl.learner.play_episodes`), episode i seeded ``first_seed + i``."""
+    speeds: list[float] = []
+    played = play_episodes(policy, env, episodes=episodes, first_seed=first_seed,
+                           observe=lambda obs: speeds.append(float(obs[column])))
+    ends = np.cumsum([n for _, n in played])
+    return [{"return": r, "length": n, "forward_velocity": float(np.mean(speeds[end - n:end]))}
+            for (r, n), end in zip(played, ends)]
 
 
 def gait(checkpoint: str | Path, episodes: int = 10) -> dict[str, Any]:
     """The policy's episodes and the demonstrations' forward velocity for one checkpoint of a run folder
     (``runs/<name>/checkpoints/<file>.pt``, whose config.yaml is read)."""
-    ckpt = Path(checkpoint)
-    config_path = ckpt.parent.parent / "config.yaml"
-    if not config_path.is_file():
-        raise ConfigError(f"{ckpt}: no config.yaml at {config_path} (expected runs/<name>/checkpoints/)")
-    _, cfg = resolve_config(config_path)
+    cfg, policy = checkpoint_policy(checkpoint)
     if not hasattr(cfg, "imitation"):
-        raise ConfigError(f"{config_path}: job '{cfg.job}' learns from no demonstrations")
-    kind = policy_kind(cfg.learner.algorithm)
-    policy = make_policy(*spaces_of(cfg.env), cfg.policy, kind)
-    policy.set_weights(load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy, kind))
-    env_steps = int(load_checkpoint(ckpt.read_bytes(), str(ckpt)).get("env_steps", 0))
+        raise ConfigError(f"{checkpoint}: job '{cfg.job}' learns from no demonstrations")
     env = make_env(cfg.env)
     try:
         column = forward_velocity_column(env, cfg.env.id)
@@ -82,7 +65,7 @@ def gait(checkpoint: str | Path, episodes: int = 10) -> dict[str, Any]:
     demos = load_job_demos(cfg.env, cfg.imitation)
     expert_velocity = float(demos.transitions().obs[:, column].mean())    # per step, as for the policy
     policy_velocity = float(np.average([r["forward_velocity"] for r in rows], weights=[r["length"] for r in rows]))
-    return {"checkpoint": str(ckpt), "env_id": cfg.env.id, "env_steps": env_steps,
+    return {"checkpoint": str(checkpoint), "env_id": cfg.env.id,
             "mean_return": float(np.mean([r["return"] for r in rows])),
             "lengths": [r["length"] for r in rows], "forward_velocity": policy_velocity,
             "expert_return": float(demos.returns().mean()), "expert_forward_velocity": expert_velocity,
@@ -96,7 +79,7 @@ def main() -> None:
     a = p.parse_args()
     out = [gait(c, a.episodes) for c in a.checkpoints]
     for g in out:
-        print(f"{g['checkpoint']} ({g['env_steps']:,} env steps): return {g['mean_return']:,.0f}, lengths "
+        print(f"{g['checkpoint']}: return {g['mean_return']:,.0f}, lengths "
               f"{min(g['lengths'])}-{max(g['lengths'])}, forward velocity {g['forward_velocity']:.3f} m/s against "
               f"the demonstrations' {g['expert_forward_velocity']:.3f} ({g['velocity_ratio']:.1%}; expert return "
               f"{g['expert_return']:,.0f})")

@@ -12,6 +12,8 @@ from distirl.envs.make import EnvConfig, make_env
 class ConstantPolicy:
     """Always the same action (the interface bench.gait drives)."""
 
+    discrete = False
+
     def __init__(self, action: np.ndarray) -> None:
         self.action = action
 

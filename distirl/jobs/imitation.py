@@ -267,17 +267,27 @@ def run_bc_job(cfg: BCJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
                       "demo_trajectories": demos.num_trajectories, "env_id": cfg.env.id}
 
 
-def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = None, seed: int = 0,
-           stochastic: bool = False, minari_id: str | None = None) -> tuple[Path, str]:
-    """``launch.py record``: ``episodes`` episodes of a checkpoint's policy (its mean action unless ``stochastic``)
-    saved to the .npz ``out`` and/or the local Minari dataset ``minari_id``; returns the .npz (else the
-    dataset's folder) and a one-line description."""
+def checkpoint_policy(checkpoint: str | Path) -> tuple[Any, Any]:
+    """The resolved config of a run folder and its policy with the weights of ``checkpoint``
+    (``runs/<name>/checkpoints/<file>.pt``; the run's config.yaml is read); ConfigError naming the file otherwise."""
     from distirl.jobs.training import resolve_config
 
     ckpt = Path(checkpoint)
     config_path = ckpt.parent.parent / "config.yaml"
     if not config_path.is_file():
         raise ConfigError(f"--checkpoint {ckpt}: no config.yaml at {config_path} (expected runs/<name>/checkpoints/)")
+    _, cfg = resolve_config(config_path)
+    kind = policy_kind(cfg.learner.algorithm)             # a SAC, TD3 or DAC run's off-policy actor
+    policy = make_policy(*spaces_of(cfg.env), cfg.policy, kind)
+    policy.set_weights(load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy, kind))
+    return cfg, policy
+
+
+def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = None, seed: int = 0,
+           stochastic: bool = False, minari_id: str | None = None) -> tuple[Path, str]:
+    """``launch.py record``: ``episodes`` episodes of a checkpoint's policy (its mean action unless ``stochastic``)
+    saved to the .npz ``out`` and/or the local Minari dataset ``minari_id``; returns the .npz (else the
+    dataset's folder) and a one-line description."""
     if episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {episodes}")
     if out is None and not minari_id:
@@ -289,11 +299,7 @@ def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = No
             check_dataset_id(minari_id, exists=False)
         except DemoError as exc:
             raise ConfigError(f"--minari-id {minari_id}: {exc}") from None
-    _, cfg = resolve_config(config_path)
-    kind = policy_kind(cfg.learner.algorithm)             # a SAC, TD3 or DAC run's off-policy actor
-    weights = load_checkpoint_weights(str(ckpt), cfg.env, cfg.policy, kind)
-    policy = make_policy(*spaces_of(cfg.env), cfg.policy, kind)
-    policy.set_weights(weights)
+    cfg, policy = checkpoint_policy(checkpoint)
     env = make_env(cfg.env)
     command = (f"python launch.py record --checkpoint {checkpoint} --episodes {episodes}"
                + (f" --out {out}" if out is not None else "") + (f" --minari-id {minari_id}" if minari_id else "")

@@ -122,24 +122,35 @@ class EvalConfig:
             raise ValueError("eval.episodes and eval.every_updates must be >= 1")
 
 
+def play_episodes(policy: ActorCritic, env: Any, *, episodes: int, first_seed: int,
+                  observe: Callable[[np.ndarray], None] | None = None) -> list[tuple[float, int]]:
+    """True return and length of ``episodes`` episodes of ``policy``'s deterministic actions on ``env``, episode i
+    seeded ``first_seed + i``; ``observe`` sees each observation the policy acts on."""
+    out = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=first_seed + i)
+        total, steps, done = 0.0, 0, False
+        while not done:
+            if observe is not None:
+                observe(obs)
+            a, _, _ = policy.act(as_float32(obs)[None], deterministic=True)
+            a = a[0]
+            if not policy.discrete:
+                a = np.clip(a, env.action_space.low, env.action_space.high)
+            obs, r, term, trunc, _ = env.step(a)
+            total += float(r)
+            steps += 1
+            done = term or trunc
+        out.append((total, steps))
+    return out
+
+
 def evaluate_policy(policy: ActorCritic, env_config: EnvConfig, *, episodes: int, first_seed: int) -> float:
     """Mean true return of ``policy``'s deterministic actions over ``episodes`` episodes of a fresh env, episode i
     seeded ``first_seed + i`` (the same episodes wherever it runs)."""
     env = make_env(env_config)
-    returns = []
     try:
-        for i in range(episodes):
-            obs, _ = env.reset(seed=first_seed + i)
-            total, done = 0.0, False
-            while not done:
-                a, _, _ = policy.act(as_float32(obs)[None], deterministic=True)
-                a = a[0]
-                if not policy.discrete:
-                    a = np.clip(a, env.action_space.low, env.action_space.high)
-                obs, r, term, trunc, _ = env.step(a)
-                total += float(r)
-                done = term or trunc
-            returns.append(total)
+        returns = [r for r, _ in play_episodes(policy, env, episodes=episodes, first_seed=first_seed)]
     finally:
         env.close()
     return float(np.mean(returns))
