@@ -36,6 +36,10 @@ class SB3Policy:
         a, _ = self.model.predict(obs, deterministic=deterministic)
         return np.asarray(a, np.float32), np.zeros(len(a), np.float32), np.zeros(len(a), np.float32)
 
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """The model's deterministic actions."""
+        return self.act(obs, deterministic=True)[0]
+
 
 def run(config: str, seed: int, target: float) -> dict[str, Any]:
     """Train SB3's SAC as ``config`` says; the evaluation curve and the steps to ``target``."""

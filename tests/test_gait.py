@@ -17,8 +17,8 @@ class ConstantPolicy:
     def __init__(self, action: np.ndarray) -> None:
         self.action = action
 
-    def act(self, obs: np.ndarray, deterministic: bool = False):
-        return self.action[None], np.zeros(1), np.zeros(1)
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        return self.action[None]
 
 
 @pytest.mark.parametrize("env_id", ["Hopper-v5", "HalfCheetah-v5"])

@@ -70,11 +70,12 @@ def test_ppo_learns_cartpole_serially(tmp_path):
     """The shipped CartPole config at its own budget (150k steps). Measured on an AMD EPYC (AVX2 only), seeds
     0-9: last training return 439-500 (median 500), greedy evaluation 476-500; at 80k steps it was 170-467, too
     close to any bar for another CPU's rounding. The bars below leave 89 and 76 of margin; a random policy scores
-    about 22, so a broken loss fails them."""
+    about 22, so a broken loss fails them. Evaluation draws no training randomness, so evaluating every 50
+    updates (and at the end) instead of every 5 leaves the training curve as it is and saves a third of the time."""
     from distirl.cli import main
 
     rc = main(["--config", "configs/cartpole_ppo.yaml", "--serial", "--no-progress", "--out", str(tmp_path),
-               "--set", "eval.target_return=100000"])
+               "--set", "eval.target_return=100000", "--set", "eval.every_updates=50"])
     assert rc == 0
     folder = tmp_path / "cartpole-ppo"
     summary = json.loads((folder / "summary.json").read_text())

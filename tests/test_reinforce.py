@@ -270,11 +270,13 @@ def test_reinforce_learns_cartpole_serially(tmp_path):
     """The shipped config at 50k steps with the target stop off (about 25 s on one core). Measured on an AMD EPYC
     (AVX2 only), seeds 0-9: greedy evaluation 500 on every seed (each reached >= 475 by 24.6k steps), last
     training return 318-363 (seed 0: 325.7). The bars leave 100 and 68 of margin; a random policy scores about
-    22 (docs/notes/test_margins.md)."""
+    22 (docs/notes/test_margins.md). Evaluation draws no training randomness: evaluating every 12 updates
+    (and at the end) instead of every 2 leaves the training curve as it is."""
     from distirl.cli import main
 
     rc = main(["--config", "configs/cartpole_reinforce.yaml", "--serial", "--no-progress", "--out", str(tmp_path),
-               "--set", "eval.target_return=100000", "--set", "run.total_env_steps=50000"])
+               "--set", "eval.target_return=100000", "--set", "run.total_env_steps=50000",
+               "--set", "eval.every_updates=12"])
     assert rc == 0
     folder = tmp_path / "cartpole-reinforce"
     summary = json.loads((folder / "summary.json").read_text())

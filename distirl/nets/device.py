@@ -6,6 +6,7 @@ checkpoints load onto the CPU first (:func:`distirl.nets.checkpoint.load_checkpo
 """
 from __future__ import annotations
 
+import itertools
 import re
 
 import numpy as np
@@ -45,9 +46,8 @@ def resolve_device(name: str) -> torch.device:
 
 def module_device(module: torch.nn.Module) -> torch.device:
     """The device of ``module``'s first parameter or buffer (the CPU for a module with neither)."""
-    for tensor in (*module.parameters(), *module.buffers()):
-        return tensor.device
-    return torch.device("cpu")
+    tensor = next(itertools.chain(module.parameters(), module.buffers()), None)
+    return torch.device("cpu") if tensor is None else tensor.device
 
 
 def to_numpy(t: torch.Tensor) -> np.ndarray:

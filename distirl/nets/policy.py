@@ -197,6 +197,15 @@ class ActorCritic(nn.Module):
             a = dist.sample()
         return to_numpy(a), to_numpy(self.log_prob(dist, a)), to_numpy(self.value(x))
 
+    @torch.no_grad()
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """The actions of ``act(obs, deterministic=True)`` alone (no log-probabilities or values): the class of
+        highest probability, computed as :class:`Categorical` normalises the logits, or the Gaussian's mean."""
+        out = self.actor(self.normalize(obs))
+        if self.discrete:
+            out = torch.softmax(out - out.logsumexp(-1, keepdim=True), -1).argmax(-1)
+        return to_numpy(out)
+
     def get_weights(self) -> dict[str, np.ndarray]:
         """Parameters and normaliser statistics as numpy arrays (one policy version)."""
         w = {k: v.detach().cpu().numpy().copy() for k, v in self.state_dict().items()}

@@ -101,6 +101,12 @@ class SquashedGaussianActor(NumpyWeights):
         a, lp = self(torch.as_tensor(obs, dtype=torch.float32, device=module_device(self)), deterministic)
         return to_numpy(a), to_numpy(lp), np.zeros(len(a), np.float32)
 
+    @torch.no_grad()
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """The actions of ``act(obs, deterministic=True)`` alone: c + h * tanh(mu(s))."""
+        mu = self.mu(self.body(torch.as_tensor(obs, dtype=torch.float32, device=module_device(self))))
+        return to_numpy(self.act_center + self.act_scale * torch.tanh(mu))
+
 
 class TwinQ(nn.Module):
     """Two independent Q(s, a) networks; ``forward`` returns both, (B,) each."""
@@ -156,6 +162,11 @@ class DeterministicActor(NumpyWeights):
             a = self.clip(a + self.exploration_std * torch.randn(a.shape).to(a.device))
         zeros = np.zeros(len(a), np.float32)
         return to_numpy(a), zeros, zeros
+
+    @torch.no_grad()
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """The actions of ``act(obs, deterministic=True)``: mu(s)."""
+        return to_numpy(self(torch.as_tensor(obs, dtype=torch.float32, device=module_device(self))))
 
 
 PolicyKind = Literal["gaussian", "squashed", "deterministic"]

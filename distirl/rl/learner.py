@@ -133,8 +133,7 @@ def play_episodes(policy: ActorCritic, env: Any, *, episodes: int, first_seed: i
         while not done:
             if observe is not None:
                 observe(obs)
-            a, _, _ = policy.act(as_float32(obs)[None], deterministic=True)
-            a = a[0]
+            a = policy.greedy(as_float32(obs)[None])[0]
             if not policy.discrete:
                 a = np.clip(a, env.action_space.low, env.action_space.high)
             obs, r, term, trunc, _ = env.step(a)

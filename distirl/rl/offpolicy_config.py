@@ -70,5 +70,6 @@ def halved_lr(lr: float, step: int, every: int) -> float:
 @torch.no_grad()
 def polyak_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """theta' <- (1 - tau) theta' + tau theta."""
-    for t, s in zip(target.parameters(), source.parameters()):
-        t.mul_(1.0 - tau).add_(s, alpha=tau)
+    targets = list(target.parameters())
+    torch._foreach_mul_(targets, 1.0 - tau)
+    torch._foreach_add_(targets, list(source.parameters()), alpha=tau)
