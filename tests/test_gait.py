@@ -1,11 +1,13 @@
-"""bench.gait: the forward-velocity column, and per-episode rows against a plain loop over the simulator's state."""
+"""bench.gait: the forward-velocity column, per-episode rows against a plain loop over the simulator's state, and the
+learned reward with the velocity shifted."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from bench.gait import episode_rows, forward_velocity_column
+from bench.gait import episode_rows, forward_velocity_column, reward_by_velocity_shift
 from distirl.config import ConfigError
+from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, make_env
 
 
@@ -55,3 +57,31 @@ def test_an_env_without_a_forward_velocity_column_is_named():
     with pytest.raises(ConfigError, match="Pendulum-v1"):
         forward_velocity_column(env, "Pendulum-v1")
     env.close()
+
+
+class VelocityReward:
+    """A reward of 2 x the velocity before the step plus the velocity after it, 0 where the step terminated."""
+
+    def __init__(self, column: int) -> None:
+        self.column = column
+
+    def reward(self, obs, act, next_obs, done):
+        return (2.0 * obs[:, self.column] + next_obs[:, self.column]) * (1.0 - done)
+
+
+def test_shifting_the_velocity_moves_a_known_reward_by_its_slope():
+    env = make_env(EnvConfig(id="Hopper-v5"))
+    column = forward_velocity_column(env, "Hopper-v5")
+    steps = []
+    episode_rows(ConstantPolicy(np.array([0.3, -0.2, 0.5], np.float32)), env, column, episodes=2, first_seed=3,
+                 steps=steps)
+    env.close()
+    obs, actions, next_obs, done = (np.asarray(x) for x in zip(*steps))
+    assert done.sum() == 2 and all(done[i] or np.array_equal(next_obs[i], obs[i + 1]) for i in range(len(obs) - 1))
+    batch = Transitions(obs=obs.astype(np.float32), actions=actions.astype(np.float32),
+                        next_obs=next_obs.astype(np.float32), done=done.astype(bool))
+    got = reward_by_velocity_shift(VelocityReward(column), batch, column, [0.0, 0.5])
+    live = 1.0 - done
+    base = float(np.mean((2.0 * obs[:, column] + next_obs[:, column]) * live))
+    assert got["+0"] == pytest.approx(base, rel=1e-5)
+    assert got["+0.5"] == pytest.approx(base + 1.5 * live.mean(), rel=1e-5)   # slope 3 on the live steps

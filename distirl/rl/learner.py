@@ -123,20 +123,22 @@ class EvalConfig:
 
 
 def play_episodes(policy: ActorCritic, env: Any, *, episodes: int, first_seed: int,
-                  observe: Callable[[np.ndarray], None] | None = None) -> list[tuple[float, int]]:
+                  observe: Callable[[np.ndarray, np.ndarray, np.ndarray, bool], None] | None = None
+                  ) -> list[tuple[float, int]]:
     """True return and length of ``episodes`` episodes of ``policy``'s deterministic actions on ``env``, episode i
-    seeded ``first_seed + i``; ``observe`` sees each observation the policy acts on."""
+    seeded ``first_seed + i``; ``observe(obs, action, next_obs, terminated)`` sees each step."""
     out = []
     for i in range(episodes):
         obs, _ = env.reset(seed=first_seed + i)
         total, steps, done = 0.0, 0, False
         while not done:
-            if observe is not None:
-                observe(obs)
             a = policy.greedy(as_float32(obs)[None])[0]
             if not policy.discrete:
                 a = np.clip(a, env.action_space.low, env.action_space.high)
-            obs, r, term, trunc, _ = env.step(a)
+            next_obs, r, term, trunc, _ = env.step(a)
+            if observe is not None:
+                observe(obs, a, next_obs, bool(term))
+            obs = next_obs
             total += float(r)
             steps += 1
             done = term or trunc
