@@ -1,6 +1,6 @@
-# configs/dac_hopper.yaml's first settings (the zero-centred gradient penalty, a constant step size) on all 25 shipped
-# expert trajectories, none subsampled (25,000 transitions; the regime that favours behavioural cloning). Target:
-# normalised score >= 0.9 within 200k env steps.
+# configs/dac_hopper.yaml's settings (the paper's WGAN-GP penalty on interpolates, the actor's step size halved every
+# 100k gradient steps) on all 25 shipped expert trajectories, none subsampled (24,611 transitions; the regime that
+# favours behavioural cloning). Target: normalised score >= 0.9 within 200k env steps.
 job: dac
 run:
   name: dac-hopper-full
@@ -21,6 +21,7 @@ sac:
   lr: 0.0003
   batch_size: 256
   learning_starts: 10000
+  actor_lr_halving: 100000
 adversarial:
   disc_updates: 1
   absorbing: true
@@ -33,6 +34,7 @@ gail:
   hidden: [100, 100]
   reward_form: logit
   grad_penalty: 10.0
+  grad_penalty_form: interpolates
   lr: 0.001
 eval:
   every_updates: 40
