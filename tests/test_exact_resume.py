@@ -12,6 +12,7 @@ import pytest
 import torch
 
 import distirl.envs  # noqa: F401  (registers the distirl/ ids)
+from distirl.config import ConfigError
 from distirl.envs.snapshot import SnapshotError, env_state, set_env_state
 from distirl.jobs import JobContext
 from distirl.jobs.training import run_training
@@ -117,6 +118,20 @@ def test_a_run_killed_after_its_checkpoint_resumes_without_the_rows_it_redoes(tm
     assert later and all(w > wall_at_4 for w in later), (wall_at_4, later)
     assert all(r.get("wall_s") is not None for r in rows if r.get("eval_return") is not None), "an evaluation " \
         "row without its wall time"
+
+
+def test_resuming_a_run_that_reached_its_target_says_so_and_a_raised_target_trains_on(tmp_path, one_torch_thread):
+    config, sets, per_update = RUNS["ppo"]
+    sets = [*sets, "eval.every_updates=2", "eval.episodes=2", "run.checkpoint_every=2",
+            f"run.total_env_steps={8 * per_update}"]
+    folder = _train(config, [*sets, "eval.target_return=1"], tmp_path, "done")    # any policy scores above 1
+    before = (folder / "metrics.csv").read_bytes()
+    assert max(r["step"] for r in RunFolder(folder, tensorboard=False).rows) < 8 * per_update   # it stopped early
+    with pytest.raises(ConfigError, match="already reached its target return.*eval.target_return"):
+        _train(config, [], tmp_path, "done", resume=folder)
+    assert (folder / "metrics.csv").read_bytes() == before                    # nothing dropped or redone
+    _train(config, ["eval.target_return=1e9"], tmp_path, "done", resume=folder)
+    assert max(r["step"] for r in RunFolder(folder, tensorboard=False).rows) == 8 * per_update
 
 
 def test_checkpoint_of_an_unsupported_env_says_so(tmp_path, caplog, one_torch_thread, monkeypatch):

@@ -381,12 +381,24 @@ def check_off_policy_env(cfg: RLJobConfig) -> None:
                           f"bounds; env.id {cfg.env.id!r} has {act_space}")
 
 
+def check_unfinished(cfg: RLJobConfig, rows: list[dict[str, Any]]) -> None:
+    """A ConfigError when a run to resume has already reached its target return: it stopped there, and resuming
+    would only train past the point where it was done."""
+    best, (at, _) = best_logged_eval(rows)
+    if best >= cfg.eval.target_return:
+        raise ConfigError(f"--resume: the run already reached its target return (evaluation {best:.1f} at {at} env "
+                          f"steps >= eval.target_return {cfg.eval.target_return:.1f}, which imitation jobs set from "
+                          "imitation.target_score); raise it with --set to train on")
+
+
 def run_rl_job(cfg: RLJobConfig, folder: Any, ctx: Any, learner_extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Entry point of RL jobs: pick the backend from the context, train, close.
 
     Callers validate their inputs (demonstrations, checkpoints) before this starts any actor."""
     if cfg.learner.algorithm in OFF_POLICY:
         check_off_policy_env(cfg)
+    if ctx.resume is not None:
+        check_unfinished(cfg, folder.rows)
     num_workers = ctx.num_workers(cfg.workers.num_workers)
     backend = make_backend(cfg, num_workers=num_workers, serial=ctx.serial, address=ctx.address,
                            learner_extra=learner_extra)
