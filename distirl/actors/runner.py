@@ -387,8 +387,8 @@ def check_unfinished(cfg: RLJobConfig, rows: list[dict[str, Any]]) -> None:
     best, (at, _) = best_logged_eval(rows)
     if best >= cfg.eval.target_return:
         raise ConfigError(f"--resume: the run already reached its target return (evaluation {best:.1f} at {at} env "
-                          f"steps >= eval.target_return {cfg.eval.target_return:.1f}, which imitation jobs set from "
-                          "imitation.target_score); raise it with --set to train on")
+                          f"steps >= eval.target_return {cfg.eval.target_return:.1f}); to train on, raise "
+                          "eval.target_return with --set (imitation jobs: imitation.target_score, which sets it)")
 
 
 def run_rl_job(cfg: RLJobConfig, folder: Any, ctx: Any, learner_extra: dict[str, Any] | None = None) -> dict[str, Any]:
