@@ -62,6 +62,10 @@ class NumpyWeights(nn.Module):
         """Load :meth:`get_weights` output; names a missing or misshapen parameter on error."""
         load_weights(self, weights)
 
+    def as_input(self, obs: np.ndarray) -> torch.Tensor:
+        """Raw observations as a float32 tensor on the module's device."""
+        return torch.as_tensor(obs, dtype=torch.float32, device=module_device(self))
+
 
 class SquashedGaussianActor(NumpyWeights):
     """pi(a|s): a = c + h * tanh(u), u ~ N(mu(s), sigma(s)), mapped onto the Box [c - h, c + h].
@@ -98,13 +102,13 @@ class SquashedGaussianActor(NumpyWeights):
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Actions, log-probabilities and (zero) values for a batch of raw observations."""
-        a, lp = self(torch.as_tensor(obs, dtype=torch.float32, device=module_device(self)), deterministic)
+        a, lp = self(self.as_input(obs), deterministic)
         return to_numpy(a), to_numpy(lp), np.zeros(len(a), np.float32)
 
     @torch.no_grad()
     def greedy(self, obs: np.ndarray) -> np.ndarray:
         """The actions of ``act(obs, deterministic=True)`` alone: c + h * tanh(mu(s))."""
-        mu = self.mu(self.body(torch.as_tensor(obs, dtype=torch.float32, device=module_device(self))))
+        mu = self.mu(self.body(self.as_input(obs)))
         return to_numpy(self.act_center + self.act_scale * torch.tanh(mu))
 
 
@@ -157,7 +161,7 @@ class DeterministicActor(NumpyWeights):
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Actions (mu(s), plus exploration noise unless ``deterministic``), zero log-probabilities and values."""
-        a = self(torch.as_tensor(obs, dtype=torch.float32, device=module_device(self)))
+        a = self(self.as_input(obs))
         if not deterministic:
             a = self.clip(a + self.exploration_std * torch.randn(a.shape).to(a.device))
         zeros = np.zeros(len(a), np.float32)
@@ -166,7 +170,7 @@ class DeterministicActor(NumpyWeights):
     @torch.no_grad()
     def greedy(self, obs: np.ndarray) -> np.ndarray:
         """The actions of ``act(obs, deterministic=True)``: mu(s)."""
-        return to_numpy(self(torch.as_tensor(obs, dtype=torch.float32, device=module_device(self))))
+        return to_numpy(self(self.as_input(obs)))
 
 
 PolicyKind = Literal["gaussian", "squashed", "deterministic"]
