@@ -1,7 +1,7 @@
-# Discriminator-actor-critic on Hopper-v5 (Kostrikov et al. 2019): SAC at configs/sac_hopper.yaml's settings with the
-# reference's actor step size halved every 100k gradient steps, the GAIL discriminator (the paper's WGAN-GP penalty on
-# interpolates, reward -logit D) relabelling replay samples, absorbing states, 4 expert trajectories subsampled 1 in
-# 20. Target: normalised score >= 0.9 within 200k env steps.
+# Discriminator-actor-critic on Hopper-v5 (Kostrikov et al. 2019): SAC at configs/sac_hopper.yaml's settings but the
+# reference's step sizes (Adam 1e-3, the actor's halved every 100k gradient steps), the GAIL discriminator (the paper's
+# WGAN-GP penalty on interpolates, reward -logit D) relabelling replay samples, absorbing states, 4 expert trajectories
+# subsampled 1 in 20. Target: normalised score >= 0.9 within 200k env steps.
 job: dac
 run:
   name: dac-hopper
@@ -19,7 +19,7 @@ policy:
   hidden: [256, 256]
   activation: relu
 sac:
-  lr: 0.0003
+  lr: 0.001
   batch_size: 256
   learning_starts: 10000
   actor_lr_halving: 100000
