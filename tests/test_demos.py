@@ -16,7 +16,8 @@ from distirl.data.demos import DemoError, from_trajectories, load_demos, read_im
 from distirl.envs.make import EnvConfig, spaces_of
 from distirl.jobs.training import resolve_config
 
-SHIPPED = {"hopper-v5.npz": "Hopper-v5", "invertedpendulum-v5.npz": "InvertedPendulum-v5"}
+SHIPPED = {"hopper-v5.npz": "Hopper-v5", "invertedpendulum-v5.npz": "InvertedPendulum-v5",
+           "halfcheetah-v5.npz": "HalfCheetah-v5", "pendulum-v1.npz": "Pendulum-v1"}
 
 
 def synthetic(lengths=(3, 1, 5), obs_dim=4, act_dim=2, seed=0):

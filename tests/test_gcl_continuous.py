@@ -1,14 +1,17 @@
 """Guided cost learning on continuous tasks: the mixture density and the importance-sampled log Z against plain
-formulas, the discriminator loss against a plain loop, learning the expert's side of a toy problem, and the job's
-wiring (config, one learner only)."""
+formulas, the discriminator loss against a plain loop, learning the expert's side of a toy problem, the job's wiring
+(config, one learner only), and imitation on Pendulum-v1 against the same run with the reward never trained."""
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from distirl.cli import main
 from distirl.data.demos import Transitions
 from distirl.irl.adversarial import AdversarialConfig
 from distirl.irl.gcl_continuous import GCLContinuous, GCLContinuousConfig, mixture_log_prob
@@ -82,3 +85,19 @@ def test_the_job_resolves_and_refuses_a_learner_group():
         rank, world_size = 0, 2
     with pytest.raises(ValueError, match="learner group"):
         gcl.join(Two())
+
+
+def _pendulum_best_score(tmp_path: Path, config: str, steps: int) -> float:
+    rc = main(["--config", config, "--serial", "--no-progress", "--out", str(tmp_path),
+               "--set", f"run.total_env_steps={steps}"])
+    assert rc == 0
+    (summary,) = tmp_path.glob("*/summary.json")
+    return float(json.loads(summary.read_text())["best_normalized_score"])
+
+
+@pytest.mark.slow
+def test_gcl_imitates_pendulum_where_the_untrained_reward_does_not(tmp_path):
+    """Seeds 0-2 pass 0.9 at 102,400 env steps (AMD EPYC, AVX-512); the budget is 1.6x that. The control's best
+    evaluations are its first, near a random policy's (at most 0.131 in 600k steps)."""
+    assert _pendulum_best_score(tmp_path / "gcl", "configs/gcl_pendulum.yaml", 163_840) >= 0.9
+    assert _pendulum_best_score(tmp_path / "control", "configs/gcl_pendulum_untrained.yaml", 61_440) < 0.5
