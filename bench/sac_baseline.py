@@ -80,7 +80,13 @@ def load_state(model: Any, folder: Path) -> tuple[int, float]:
     latest = folder / "latest.json"
     if not latest.exists():
         raise ConfigError(f"--resume: {latest} does not exist; no state was saved in {folder}")
-    step = int(json.loads(latest.read_text())["step"])
+    try:
+        step = int(json.loads(latest.read_text())["step"])
+    except (ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"--resume: {latest} does not hold a step count ({err!r})") from None
+    for path in (folder / f"state-{step}.pt", folder / f"replay-{step}.npz"):
+        if not path.exists():
+            raise ConfigError(f"--resume: {latest} names step {step}, but {path} does not exist")
     state = torch.load(folder / f"state-{step}.pt", weights_only=True)
     with np.load(folder / f"replay-{step}.npz") as replay:
         if int(state["step"]) != step or int(replay["step"]) != step:

@@ -74,3 +74,10 @@ def test_resume_goes_on_from_the_newest_state_and_keeps_the_curve(tmp_path: Path
 def test_resume_without_a_saved_state_names_the_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="latest.json does not exist"):
         sac_baseline.run(write_config(tmp_path, 200), seed=3, target=0.0, resume=True)
+    folder = tmp_path / "runs" / "sb3-tiny-sb3-s3"
+    (folder / "latest.json").write_text('{"steps": 100}')
+    with pytest.raises(ConfigError, match="does not hold a step count"):
+        sac_baseline.run(write_config(tmp_path, 200), seed=3, target=0.0, resume=True)
+    (folder / "latest.json").write_text('{"step": 100}')
+    with pytest.raises(ConfigError, match="state-100.pt does not exist"):
+        sac_baseline.run(write_config(tmp_path, 200), seed=3, target=0.0, resume=True)
