@@ -27,6 +27,7 @@ from distirl.config import ConfigError
 from distirl.hardware import cpu_info
 from distirl.jobs.training import resolve_config
 from distirl.rl.learner import evaluate_policy
+from distirl.runs import read_rows
 
 
 class SB3Policy:
@@ -181,11 +182,8 @@ def make_model(cfg: Any, seed: int) -> Any:
 
 def read_curve(path: Path) -> list[dict[str, float]]:
     """The rows of a ``curve.csv``; none if it does not exist."""
-    if not path.exists():
-        return []
-    with open(path, newline="") as fh:
-        return [{"env_steps": int(r["env_steps"]), "eval_return": float(r["eval_return"]),
-                 "wall_s": float(r["wall_s"])} for r in csv.DictReader(fh)]
+    return [{"env_steps": int(r["env_steps"]), "eval_return": float(r["eval_return"]), "wall_s": float(r["wall_s"])}
+            for r in read_rows(path)] if path.exists() else []
 
 
 def update_cost(config: str, steps: int, repeats: int) -> dict[str, Any]:
