@@ -114,7 +114,7 @@ def test_layers():
         top = name.split(".")[1] if "." in name else ""
         if top != "actors":
             assert "ray" not in libs, f"{name} imports ray: only distirl.actors may"
-        if top in ("rl", "irl", "tabular", "planning", "envs", "nets", "data", "transport"):
+        if top in ("rl", "irl", "tabular", "planning", "search", "envs", "nets", "data", "transport"):
             assert "zmq" not in libs or top == "transport", f"{name} imports zmq"
             below = {m.split(".")[1] for m in graph[name] if m.count(".") >= 1} - {top}
             assert not below & {"cli", "jobs", "actors", "runs", "tools"}, f"{name} imports up: {below}"

@@ -1,0 +1,2 @@
+"""Classical planning: grounded STRIPS problems, delete-relaxation heuristics, graph search, iterated width and
+LRTA*."""
