@@ -30,6 +30,7 @@ SMOKE = {
             "planner.budget=20", "planner.population=10", "train.random_episodes=1", "train.iterations=1",
             "train.eval_episodes=1", "train.heldout_episodes=1"],
     "gcl": ["gcl.iterations=2", "maxent.iterations=2"],
+    "search": ["domain.blocks=4", "domain.problems=2", "atomic.problems=1", "lrta.max_trials=50"],
     "irl_mountaincar": ["mountaincar.samples_per_cell=2", "mountaincar.eval_episodes=2", "mountaincar.mc_rollouts=2"],
 }
 

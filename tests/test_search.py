@@ -193,3 +193,36 @@ def test_bad_inputs_name_what_is_wrong():
     stack = [i for i, op in enumerate(problem.operators) if op.name == "stack(b,a)"]
     with pytest.raises(ValueError, match=r"step 0 \(stack\(b,a\)\)"):
         run_plan(problem, stack)
+
+
+def test_the_search_job_scores_every_planner_against_the_optimum(tmp_path):
+    import json
+
+    from distirl.jobs import JobContext
+    from distirl.jobs.training import run_training
+    from distirl.runs import read_rows
+
+    config = tmp_path / "search.yaml"
+    config.write_text("job: search\nrun: {name: s}\ndomain: {blocks: 4, problems: 3}\n"
+                      "search: {planners: ['astar(h_max)', 'gbfs(h_ff)', 'iw(1)', 'lrta(blind)']}\n"
+                      "atomic: {problems: 1, widths: [2]}\n")
+    folder = run_training(config, [], out=tmp_path, ctx=JobContext(serial=True, progress=False))
+    summary = json.loads((folder / "summary.json").read_text())
+    rows = read_rows(folder / "metrics.csv")
+    assert len(rows) == 3
+    optima = [r["optimal_cost"] for r in rows]
+    assert [r["astar_h_max_cost"] for r in rows] == optima and summary["astar_h_max_optimal"] == 3
+    assert [r["lrta_blind_cost"] for r in rows] == optima
+    assert all(r["gbfs_h_ff_cost"] >= r["optimal_cost"] for r in rows)
+    assert summary["atomic_on_iw2_optimal"] == 1.0 and summary["atomic_on_goals"] == 12
+    assert (folder / "planners.png").is_file()
+
+
+@pytest.mark.parametrize("spec, match", [("astar(h_nope)", "needs a heuristic"), ("iw(0)", "width K >= 1"),
+                                         ("iw", "width K >= 1"), ("dijkstra", "unknown planner"),
+                                         ("bfs(h_max)", "takes no argument")])
+def test_a_bad_planner_spec_names_its_key(spec, match):
+    from distirl.jobs.search import PlannersConfig
+
+    with pytest.raises(ConfigError, match=rf"search\.planners\[1\].*{match}"):
+        PlannersConfig(planners=("bfs", spec))

@@ -39,6 +39,7 @@ JOB_MODULES: dict[str, str] = {
     "irl_deep_maxent": "distirl.jobs.irl",
     "gcl": "distirl.jobs.gcl",
     "mpc": "distirl.jobs.mpc",
+    "search": "distirl.jobs.search",
 }
 
 

@@ -1,0 +1,18 @@
+# Classical planners on 20 random 6-block problems, each plan against breadth-first search's optimum;
+# iterated width on every single-atom goal of 5 more problems.
+job: search
+run:
+  name: search-blocksworld
+  seed: 0
+domain:
+  blocks: 6
+  problems: 20
+search:
+  planners: [astar(h_max), astar(blind), gbfs(h_ff), gbfs(h_add), iterative_width(3), lrta(h_max)]
+  max_expansions: 500000
+lrta:
+  max_trials: 1000
+  max_steps: 10000
+atomic:
+  problems: 5
+  widths: [1, 2]

@@ -1,0 +1,252 @@
+"""The ``search`` job: classical planners on random blocks-world problems, each plan scored against the optimum.
+
+Breadth-first search gives every problem's optimal plan length; each configured planner then solves the same
+problems and the run records its plan cost, states expanded and time. LRTA* also records how many trials it
+took to converge. ``atomic.problems > 0`` adds iterated width on every single-atom goal of that many problems
+(the width of a goal is the least k for which IW(k) solves it optimally).
+
+The run folder holds ``metrics.csv`` (a row per problem), ``planners.png`` and ``summary.json`` (per planner:
+``<label>_solved``, ``<label>_optimal``, ``<label>_cost_ratio``, ``<label>_expanded``, ``<label>_ms``).
+"""
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from distirl.config import ConfigError, RunConfig
+from distirl.jobs import Job, JobContext
+from distirl.search.graph_search import (
+    SearchResult,
+    astar,
+    breadth_first,
+    greedy_best_first,
+    iterative_width,
+    iw,
+)
+from distirl.search.heuristics import HEURISTICS
+from distirl.search.lrta import LRTAConfig, lrta_star
+from distirl.search.strips import StripsProblem, random_blocks_problems
+
+_SPEC = re.compile(r"^(bfs|astar|gbfs|iw|iterative_width|lrta)(?:\((\w+)\))?$")
+_TAKES_HEURISTIC = ("astar", "gbfs", "lrta")
+_TAKES_WIDTH = ("iw", "iterative_width")
+
+
+def check_planner(spec: str, key: str) -> None:
+    """Raise a ConfigError naming ``key`` unless ``spec`` is ``bfs``, ``astar(H)``, ``gbfs(H)``, ``lrta(H)`` (H a
+    heuristic name), ``iw(K)`` or ``iterative_width(K)`` (K >= 1)."""
+    m = _SPEC.match(spec)
+    usage = f"bfs, astar(H), gbfs(H), lrta(H) with H in {sorted(HEURISTICS)}, iw(K), iterative_width(K)"
+    if m is None:
+        raise ConfigError(f"{key}: unknown planner {spec!r}; planners: {usage}")
+    kind, arg = m.groups()
+    if kind in _TAKES_HEURISTIC and arg not in HEURISTICS:
+        raise ConfigError(f"{key}: {spec!r} needs a heuristic in {sorted(HEURISTICS)}")
+    if kind in _TAKES_WIDTH and not (arg is not None and arg.isdigit() and int(arg) >= 1):
+        raise ConfigError(f"{key}: {spec!r} needs a width K >= 1, as in iw(1)")
+    if kind == "bfs" and arg is not None:
+        raise ConfigError(f"{key}: bfs takes no argument, got {spec!r}")
+
+
+def label(spec: str) -> str:
+    """A metrics-column name for a planner spec: ``astar(h_max)`` -> ``astar_h_max``."""
+    return spec.replace("(", "_").replace(")", "")
+
+
+@dataclass(frozen=True)
+class BlocksDomainConfig:
+    """Which random blocks-world problems to solve."""
+
+    blocks: int = 6
+    """Blocks per problem (the reachable states grow as 7,057 at 6 blocks, 65,990 at 7)."""
+    problems: int = 20
+    """Problems with a random initial and goal configuration, drawn from ``run.seed``."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.blocks <= 10:
+            raise ConfigError(f"domain.blocks must be in [1, 10], got {self.blocks}")
+        if self.problems < 1:
+            raise ConfigError(f"domain.problems must be >= 1, got {self.problems}")
+
+
+@dataclass(frozen=True)
+class PlannersConfig:
+    """The planners to compare and their budget."""
+
+    planners: tuple[str, ...] = ("astar(h_max)", "astar(blind)", "gbfs(h_ff)", "gbfs(h_add)", "iterative_width(3)",
+                                 "lrta(h_max)")
+    """Planner specs: ``bfs``, ``astar(H)``, ``gbfs(H)``, ``lrta(H)``, ``iw(K)``, ``iterative_width(K)``."""
+    max_expansions: int = 500_000
+    """States a graph search may expand per problem."""
+
+    def __post_init__(self) -> None:
+        if not self.planners:
+            raise ConfigError("search.planners: name at least one planner")
+        for i, spec in enumerate(self.planners):
+            check_planner(spec, f"search.planners[{i}]")
+        if len(set(self.planners)) != len(self.planners):
+            raise ConfigError(f"search.planners: a planner is listed twice: {list(self.planners)}")
+        if self.max_expansions < 1:
+            raise ConfigError(f"search.max_expansions must be >= 1, got {self.max_expansions}")
+
+
+@dataclass(frozen=True)
+class AtomicGoalsConfig:
+    """Iterated width on single-atom goals."""
+
+    problems: int = 0
+    """Problems of ``domain`` whose every atom becomes a goal of its own (0: skip)."""
+    widths: tuple[int, ...] = (1, 2)
+    """The k of each IW(k) to run on them."""
+
+    def __post_init__(self) -> None:
+        if self.problems < 0:
+            raise ConfigError(f"atomic.problems must be >= 0, got {self.problems}")
+        if not self.widths or any(k < 1 for k in self.widths):
+            raise ConfigError(f"atomic.widths must be widths >= 1, got {list(self.widths)}")
+
+
+@dataclass(frozen=True)
+class SearchJobConfig:
+    """``job: search``."""
+
+    job: str = "search"
+    """Job name."""
+    run: RunConfig = field(default_factory=RunConfig)
+    """Run folder; ``run.seed`` draws the problems."""
+    domain: BlocksDomainConfig = field(default_factory=BlocksDomainConfig)
+    """The blocks-world problems."""
+    search: PlannersConfig = field(default_factory=PlannersConfig)
+    """Planners and budget."""
+    lrta: LRTAConfig = field(default_factory=LRTAConfig)
+    """LRTA*'s trial budget."""
+    atomic: AtomicGoalsConfig = field(default_factory=AtomicGoalsConfig)
+    """Iterated width on atomic goals."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One planner on one problem."""
+
+    cost: float
+    """Plan cost (``inf`` when unsolved)."""
+    expanded: int
+    """States expanded (LRTA*: moves over all trials)."""
+    seconds: float
+    """Wall time."""
+    trials: int | None = None
+    """LRTA* only: trials run."""
+
+
+def _solve(spec: str, problem: StripsProblem, cfg: SearchJobConfig) -> Outcome:
+    kind, arg = _SPEC.match(spec).groups()   # checked by PlannersConfig
+    budget = cfg.search.max_expansions
+    t = time.perf_counter()
+    if kind == "lrta":
+        res = lrta_star(problem, HEURISTICS[arg], cfg.lrta)
+        moves = sum(int(c) for c in res.trial_costs if c < float("inf"))
+        cost = res.trial_costs[-1] if res.converged else float("inf")
+        return Outcome(cost, moves, time.perf_counter() - t, res.trials)
+    runners: dict[str, Callable[[], SearchResult]] = {
+        "bfs": lambda: breadth_first(problem, max_expansions=budget),
+        "astar": lambda: astar(problem, HEURISTICS[arg], max_expansions=budget),
+        "gbfs": lambda: greedy_best_first(problem, HEURISTICS[arg], max_expansions=budget),
+        "iw": lambda: iw(problem, int(arg), max_expansions=budget),
+        "iterative_width": lambda: iterative_width(problem, int(arg), max_expansions=budget),
+    }
+    found = runners[kind]()
+    return Outcome(found.cost, found.expanded, time.perf_counter() - t)
+
+
+def _atomic_widths(problems: list[StripsProblem], widths: tuple[int, ...], budget: int) -> dict[str, Any]:
+    """For each atom kind (``on``, ``clear``, ...), the share of its single-atom goals each IW(k) solves
+    optimally."""
+    tally: dict[str, list[int]] = {}
+    for base in problems:
+        for g, name in enumerate(base.atoms):
+            problem = base.with_goal(frozenset({g}))
+            optimum = breadth_first(problem, max_expansions=budget).cost
+            row = tally.setdefault(name.split("(")[0], [0] * (len(widths) + 1))
+            row[-1] += 1
+            for j, k in enumerate(widths):
+                row[j] += int(iw(problem, k, max_expansions=budget).cost == optimum)
+    out: dict[str, Any] = {}
+    for kind, row in sorted(tally.items()):
+        out[f"atomic_{kind}_goals"] = row[-1]
+        for j, k in enumerate(widths):
+            out[f"atomic_{kind}_iw{k}_optimal"] = row[j] / row[-1]
+    return out
+
+
+def run_search(cfg: SearchJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
+    """Solve every problem with breadth-first search (the optimum) and each planner; log a row per problem."""
+    if ctx.resume is not None:
+        raise ConfigError("--resume: search jobs run in minutes and do not resume; start a new run")
+    problems = random_blocks_problems(cfg.domain.blocks, cfg.domain.problems, cfg.run.seed)
+    results: dict[str, list[Outcome]] = {spec: [] for spec in cfg.search.planners}
+    optima: list[float] = []
+    for index, problem in enumerate(problems):
+        reference = _solve("bfs", problem, cfg)
+        if reference.cost == float("inf"):
+            raise ConfigError(f"search.max_expansions: {cfg.search.max_expansions} states do not reach the goal of "
+                              f"problem {index} by breadth-first search; raise it")
+        optima.append(reference.cost)
+        row: dict[str, Any] = {"optimal_cost": reference.cost, "bfs_expanded": reference.expanded}
+        for spec in cfg.search.planners:
+            out = _solve(spec, problem, cfg)
+            results[spec].append(out)
+            name = label(spec)
+            row |= {f"{name}_cost": out.cost, f"{name}_expanded": out.expanded, f"{name}_ms": 1e3 * out.seconds}
+            if out.trials is not None:
+                row[f"{name}_trials"] = out.trials
+        folder.log(index, row)
+    summary: dict[str, Any] = {"problems": len(problems), "blocks": cfg.domain.blocks,
+                               "optimal_cost_median": float(np.median(optima)), "eval_return": None, "env_steps": 0}
+    for spec, outs in results.items():
+        name, costs = label(spec), np.array([o.cost for o in outs])
+        solved = np.isfinite(costs)
+        summary[f"{name}_solved"] = int(solved.sum())
+        summary[f"{name}_optimal"] = int((costs == np.array(optima)).sum())
+        summary[f"{name}_cost_ratio"] = float(np.median(costs[solved] / np.array(optima)[solved])) if solved.any() \
+            else None
+        summary[f"{name}_expanded"] = float(np.median([o.expanded for o in outs]))
+        summary[f"{name}_ms"] = float(np.median([1e3 * o.seconds for o in outs]))
+        if outs[0].trials is not None:
+            summary[f"{name}_trials"] = float(np.median([o.trials for o in outs]))
+    if cfg.atomic.problems:
+        atomic = random_blocks_problems(cfg.domain.blocks, cfg.atomic.problems, cfg.run.seed + 1)
+        summary |= _atomic_widths(atomic, cfg.atomic.widths, cfg.search.max_expansions)
+    plot_planners(folder.path / "planners.png", results, optima, title=f"{cfg.domain.blocks}-block problems")
+    return summary
+
+
+def plot_planners(path: Any, results: dict[str, list[Outcome]], optima: list[float], *, title: str) -> None:
+    """States expanded and plan cost over the optimum, one box per planner."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(results)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    axes[0].boxplot([[max(o.expanded, 1) for o in results[n]] for n in names], tick_labels=names)
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("states expanded (LRTA*: moves, all trials)")
+    ratios = [[o.cost / c for o, c in zip(results[n], optima, strict=True) if np.isfinite(o.cost)] for n in names]
+    axes[1].boxplot(ratios, tick_labels=names)
+    axes[1].axhline(1.0, color="k", lw=0.8, ls="--")
+    axes[1].set_ylabel("plan cost / optimal cost (solved only)")
+    for ax in axes:
+        ax.tick_params(axis="x", rotation=30)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+JOB = Job(config_cls=SearchJobConfig, run=run_search)
