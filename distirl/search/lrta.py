@@ -58,10 +58,15 @@ def lrta_star(problem: StripsProblem, h0: Heuristic, cfg: LRTAConfig = LRTAConfi
     Ties between equally good successors go to the first operator, so a run is deterministic.
     """
     h: dict[State, float] = {}
+    initial: dict[State, float] = {}   # h0 of every state looked at, computed once
 
     def value(s: State) -> float:
         v = h.get(s)
-        return h0(problem, s) if v is None else v
+        if v is None:
+            v = initial.get(s)
+            if v is None:
+                v = initial[s] = h0(problem, s)
+        return v
 
     costs: list[float] = []
     backups = 0
