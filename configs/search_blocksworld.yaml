@@ -8,7 +8,7 @@ domain:
   blocks: 6
   problems: 20
 search:
-  planners: [astar(h_max), astar(blind), gbfs(h_ff), gbfs(h_add), iterative_width(3), lrta(h_max)]
+  planners: [astar(h_max), astar(blind), gbfs(h_ff), gbfs(h_add), iterative_width(3), siw(3), lrta(h_max)]
   max_expansions: 500000
 lrta:
   max_trials: 1000

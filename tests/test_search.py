@@ -16,6 +16,7 @@ from distirl.search.graph_search import (
     greedy_best_first,
     iterative_width,
     iw,
+    serialized_iw,
 )
 from distirl.search.heuristics import (
     blind,
@@ -162,6 +163,20 @@ def test_iterative_width_reports_the_width_it_needed():
     assert found.width is not None
     if found.width > 1:
         assert not iw(problem, found.width - 1).solved
+
+
+def test_siw_on_a_single_atom_goal_is_iterative_width():
+    base = random_blocks_problems(5, 1, seed=12)[0]
+    for g in range(len(base.atoms)):
+        problem = base.with_goal(frozenset({g}))
+        assert serialized_iw(problem, 2).plan == iterative_width(problem, 2).plan
+
+
+def test_siw_solves_whole_configurations_one_goal_atom_at_a_time():
+    for problem in random_blocks_problems(5, 8, seed=13):
+        found = serialized_iw(problem, 3)
+        assert found.solved and is_valid_plan(problem, found.plan)
+        assert found.cost >= goal_distances(problem)[problem.init]
 
 
 @pytest.mark.parametrize("heuristic", [h_max, blind])

@@ -27,21 +27,22 @@ from distirl.search.graph_search import (
     greedy_best_first,
     iterative_width,
     iw,
+    serialized_iw,
 )
 from distirl.search.heuristics import HEURISTICS
 from distirl.search.lrta import LRTAConfig, lrta_star
 from distirl.search.strips import StripsProblem, random_blocks_problems
 
-_SPEC = re.compile(r"^(bfs|astar|gbfs|iw|iterative_width|lrta)(?:\((\w+)\))?$")
+_SPEC = re.compile(r"^(bfs|astar|gbfs|iw|iterative_width|siw|lrta)(?:\((\w+)\))?$")
 _TAKES_HEURISTIC = ("astar", "gbfs", "lrta")
-_TAKES_WIDTH = ("iw", "iterative_width")
+_TAKES_WIDTH = ("iw", "iterative_width", "siw")
 
 
 def check_planner(spec: str, key: str) -> None:
     """Raise a ConfigError naming ``key`` unless ``spec`` is ``bfs``, ``astar(H)``, ``gbfs(H)``, ``lrta(H)`` (H a
-    heuristic name), ``iw(K)`` or ``iterative_width(K)`` (K >= 1)."""
+    heuristic name), ``iw(K)``, ``iterative_width(K)`` or ``siw(K)`` (K >= 1)."""
     m = _SPEC.match(spec)
-    usage = f"bfs, astar(H), gbfs(H), lrta(H) with H in {sorted(HEURISTICS)}, iw(K), iterative_width(K)"
+    usage = f"bfs, astar(H), gbfs(H), lrta(H) with H in {sorted(HEURISTICS)}, iw(K), iterative_width(K), siw(K)"
     if m is None:
         raise ConfigError(f"{key}: unknown planner {spec!r}; planners: {usage}")
     kind, arg = m.groups()
@@ -79,8 +80,9 @@ class PlannersConfig:
     """The planners to compare and their budget."""
 
     planners: tuple[str, ...] = ("astar(h_max)", "astar(blind)", "gbfs(h_ff)", "gbfs(h_add)", "iterative_width(3)",
-                                 "lrta(h_max)")
-    """Planner specs: ``bfs``, ``astar(H)``, ``gbfs(H)``, ``lrta(H)``, ``iw(K)``, ``iterative_width(K)``."""
+                                 "siw(3)", "lrta(h_max)")
+    """Planner specs: ``bfs``, ``astar(H)``, ``gbfs(H)``, ``lrta(H)``, ``iw(K)``, ``iterative_width(K)``,
+    ``siw(K)``."""
     max_expansions: int = 500_000
     """States a graph search may expand per problem."""
 
@@ -158,6 +160,7 @@ def _solve(spec: str, problem: StripsProblem, cfg: SearchJobConfig) -> Outcome:
         "gbfs": lambda: greedy_best_first(problem, HEURISTICS[arg], max_expansions=budget),
         "iw": lambda: iw(problem, int(arg), max_expansions=budget),
         "iterative_width": lambda: iterative_width(problem, int(arg), max_expansions=budget),
+        "siw": lambda: serialized_iw(problem, int(arg), max_expansions=budget),
     }
     found = runners[kind]()
     return Outcome(found.cost, found.expanded, time.perf_counter() - t)

@@ -4,7 +4,8 @@ Every search is a graph search (a state is expanded at most once) bounded by ``m
 Iterated width (Lipovetzky & Geffner 2012) is breadth-first search that prunes each generated state whose
 novelty exceeds k: the novelty of a state is the size of the smallest set of its atoms that no state generated
 before it made true together. IW(k) is complete and optimal for problems of width at most k; iterative
-width runs IW(1), IW(2), ... until one solves the problem.
+width runs IW(1), IW(2), ... until one solves the problem; serialised IW (SIW) runs it towards one more goal atom
+at a time.
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import heapq
 import itertools
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from distirl.config import ConfigError
@@ -155,13 +157,16 @@ class NoveltyTable:
             self.seen.update(itertools.combinations(atoms, size))
 
 
-def iw(problem: StripsProblem, k: int, *, max_expansions: int = 1_000_000) -> SearchResult:
-    """IW(k): breadth-first search that prunes every generated state of novelty above ``k``."""
+def iw(problem: StripsProblem, k: int, *, max_expansions: int = 1_000_000, start: State | None = None,
+       reached: Callable[[State], bool] | None = None) -> SearchResult:
+    """IW(k): breadth-first search that prunes every generated state of novelty above ``k``; from ``start`` (the
+    initial state if None) to a state where ``reached`` holds (a goal state if None)."""
     _check_budget(max_expansions)
     table = NoveltyTable(k)
-    start = problem.init
+    start = problem.init if start is None else start
+    done = problem.is_goal if reached is None else reached
     parent: dict[State, tuple[State, int] | None] = {start: None}
-    if problem.is_goal(start):
+    if done(start):
         return _result(problem, (), 0, 0, k)
     table.add(start)
     queue, expanded, generated = deque([start]), 0, 0
@@ -172,7 +177,7 @@ def iw(problem: StripsProblem, k: int, *, max_expansions: int = 1_000_000) -> Se
             generated += 1
             if nxt in parent:
                 continue
-            if problem.is_goal(nxt):
+            if done(nxt):
                 parent[nxt] = (state, op)
                 return _result(problem, _plan(parent, nxt), expanded, generated, k)
             if table.novelty(nxt) > k:
@@ -194,6 +199,33 @@ def iterative_width(problem: StripsProblem, max_width: int, *, max_expansions: i
         if found.solved:
             return _result(problem, found.plan, expanded, generated, k)
     return _result(problem, None, expanded, generated, None)
+
+
+def serialized_iw(problem: StripsProblem, max_width: int, *, max_expansions: int = 1_000_000) -> SearchResult:
+    """SIW (Lipovetzky & Geffner 2012): from the current state, IW(1), IW(2), ... up to IW(``max_width``) to the
+    nearest state with more goal atoms true, then again from there; the plan joins those steps (not optimal).
+    ``width`` is the largest k a step needed."""
+    if max_width < 1:
+        raise ConfigError(f"max_width must be >= 1, got {max_width}")
+    state, plan, expanded, generated, widest = problem.init, [], 0, 0, 0
+    while not problem.is_goal(state):
+        held = len(problem.goal & state)
+
+        def more_goals(s: State, held: int = held) -> bool:
+            return len(problem.goal & s) > held
+
+        for k in range(1, max_width + 1):
+            found = iw(problem, k, max_expansions=max_expansions, start=state, reached=more_goals)
+            expanded, generated = expanded + found.expanded, generated + found.generated
+            if found.solved:
+                break
+        else:
+            return _result(problem, None, expanded, generated, None)
+        for op in found.plan:
+            state = (state - problem.operators[op].delete) | problem.operators[op].add
+        plan += found.plan
+        widest = max(widest, k)
+    return _result(problem, tuple(plan), expanded, generated, widest)
 
 
 def goal_distances(problem: StripsProblem, *, max_states: int = 200_000) -> dict[State, int]:
