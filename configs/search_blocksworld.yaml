@@ -8,8 +8,9 @@ domain:
   blocks: 6
   problems: 20
 search:
-  planners: [astar(h_max), astar(blind), gbfs(h_ff), gbfs(h_add), iterative_width(3), siw(3), lrta(h_max)]
+  planners: [graphplan, astar(h_max), astar(blind), gbfs(h_ff), gbfs(h_add), iterative_width(3), siw(3), lrta(h_max)]
   max_expansions: 500000
+  max_levels: 100
 lrta:
   max_trials: 1000
   max_steps: 10000

@@ -18,6 +18,7 @@ from distirl.search.graph_search import (
     iw,
     serialized_iw,
 )
+from distirl.search.graphplan import graphplan
 from distirl.search.heuristics import (
     blind,
     goal_count,
@@ -163,6 +164,61 @@ def test_iterative_width_reports_the_width_it_needed():
     assert found.width is not None
     if found.width > 1:
         assert not iw(problem, found.width - 1).solved
+
+
+def test_graphplan_with_one_hand_takes_as_many_layers_as_the_optimal_plan_has_steps():
+    for problem in random_blocks_problems(5, 6, seed=14):
+        found = graphplan(problem)
+        assert found.solved and is_valid_plan(problem, found.plan)
+        assert all(len(step) == 1 for step in found.steps)            # one hand: no two moves at once
+        assert len(found.steps) == found.levels == goal_distances(problem)[problem.init]
+
+
+def _op(name: str, pre: set[int], add: set[int], delete: set[int] = frozenset()) -> Operator:
+    return Operator(name, frozenset(pre), frozenset(add), frozenset(delete))
+
+
+def test_graphplan_runs_independent_actions_in_one_step_and_interfering_ones_in_two():
+    atoms = ("a", "b", "ga", "gb")
+    free = StripsProblem(atoms, (_op("x", {0}, {2}), _op("y", {1}, {3})), frozenset({0, 1}), frozenset({2, 3}))
+    assert graphplan(free).steps == ((0, 1),)
+    assert breadth_first(free).cost == 2
+    # x now deletes b, which y needs: y must go first, then x, in two steps
+    clash = StripsProblem(atoms, (_op("x", {0}, {2}, {1}), _op("y", {1}, {3})), frozenset({0, 1}),
+                          frozenset({2, 3}))
+    found = graphplan(clash)
+    assert found.steps == ((1,), (0,)) and is_valid_plan(clash, found.plan)
+
+
+def test_graphplan_proves_a_relaxed_reachable_goal_unsolvable():
+    # on(a,b) and on(b,a) together: each atom is reachable and h_max is finite, but they stay mutex for ever
+    base = blocks_world(2, ((0,), (1,)), ((0, 1),))
+    goal = frozenset(base.atoms.index(a) for a in ("on(a,b)", "on(b,a)"))
+    problem = base.with_goal(goal)
+    assert h_max(problem, problem.init) < math.inf
+    found = graphplan(problem, max_levels=50)
+    assert not found.solved and found.levels < 50
+    assert not breadth_first(problem).solved
+
+
+def test_graphplan_detects_goals_mutex_for_ever():
+    # two goal atoms, each reachable, and every action making one deletes the other
+    atoms = ("s", "g1", "g2")
+    ops = (_op("one", {0}, {1}, {2}), _op("two", {0}, {2}, {1}))
+    problem = StripsProblem(atoms, ops, frozenset({0}), frozenset({1, 2}))
+    found = graphplan(problem, max_levels=30)
+    assert not found.solved and found.levels < 30 and found.nogoods == 0
+
+
+def test_graphplan_stops_on_the_nogood_test_where_no_pair_of_goals_is_mutex():
+    # any two of three goal atoms can hold together (one action makes both), never all three: only the
+    # levelled-off nogood count can prove it
+    atoms = ("s", "g1", "g2", "g3")
+    ops = (_op("12", {0}, {1, 2}, {3}), _op("13", {0}, {1, 3}, {2}), _op("23", {0}, {2, 3}, {1}))
+    problem = StripsProblem(atoms, ops, frozenset({0}), frozenset({1, 2, 3}))
+    found = graphplan(problem, max_levels=30)
+    assert not found.solved and found.levels < 30 and found.nogoods > 0
+    assert not breadth_first(problem).solved
 
 
 def test_siw_on_a_single_atom_goal_is_iterative_width():

@@ -29,20 +29,22 @@ from distirl.search.graph_search import (
     iw,
     serialized_iw,
 )
+from distirl.search.graphplan import graphplan
 from distirl.search.heuristics import HEURISTICS
 from distirl.search.lrta import LRTAConfig, lrta_star
 from distirl.search.strips import StripsProblem, random_blocks_problems
 
-_SPEC = re.compile(r"^(bfs|astar|gbfs|iw|iterative_width|siw|lrta)(?:\((\w+)\))?$")
+_SPEC = re.compile(r"^(bfs|graphplan|astar|gbfs|iw|iterative_width|siw|lrta)(?:\((\w+)\))?$")
 _TAKES_HEURISTIC = ("astar", "gbfs", "lrta")
 _TAKES_WIDTH = ("iw", "iterative_width", "siw")
 
 
 def check_planner(spec: str, key: str) -> None:
-    """Raise a ConfigError naming ``key`` unless ``spec`` is ``bfs``, ``astar(H)``, ``gbfs(H)``, ``lrta(H)`` (H a
-    heuristic name), ``iw(K)``, ``iterative_width(K)`` or ``siw(K)`` (K >= 1)."""
+    """Raise a ConfigError naming ``key`` unless ``spec`` is ``bfs``, ``graphplan``, ``astar(H)``, ``gbfs(H)``,
+    ``lrta(H)`` (H a heuristic name), ``iw(K)``, ``iterative_width(K)`` or ``siw(K)`` (K >= 1)."""
     m = _SPEC.match(spec)
-    usage = f"bfs, astar(H), gbfs(H), lrta(H) with H in {sorted(HEURISTICS)}, iw(K), iterative_width(K), siw(K)"
+    usage = (f"bfs, graphplan, astar(H), gbfs(H), lrta(H) with H in {sorted(HEURISTICS)}, iw(K), iterative_width(K), "
+             "siw(K)")
     if m is None:
         raise ConfigError(f"{key}: unknown planner {spec!r}; planners: {usage}")
     kind, arg = m.groups()
@@ -50,8 +52,8 @@ def check_planner(spec: str, key: str) -> None:
         raise ConfigError(f"{key}: {spec!r} needs a heuristic in {sorted(HEURISTICS)}")
     if kind in _TAKES_WIDTH and not (arg is not None and arg.isdigit() and int(arg) >= 1):
         raise ConfigError(f"{key}: {spec!r} needs a width K >= 1, as in iw(1)")
-    if kind == "bfs" and arg is not None:
-        raise ConfigError(f"{key}: bfs takes no argument, got {spec!r}")
+    if kind in ("bfs", "graphplan") and arg is not None:
+        raise ConfigError(f"{key}: {kind} takes no argument, got {spec!r}")
 
 
 def label(spec: str) -> str:
@@ -79,12 +81,14 @@ class BlocksDomainConfig:
 class PlannersConfig:
     """The planners to compare and their budget."""
 
-    planners: tuple[str, ...] = ("astar(h_max)", "astar(blind)", "gbfs(h_ff)", "gbfs(h_add)", "iterative_width(3)",
-                                 "siw(3)", "lrta(h_max)")
-    """Planner specs: ``bfs``, ``astar(H)``, ``gbfs(H)``, ``lrta(H)``, ``iw(K)``, ``iterative_width(K)``,
-    ``siw(K)``."""
+    planners: tuple[str, ...] = ("graphplan", "astar(h_max)", "astar(blind)", "gbfs(h_ff)", "gbfs(h_add)",
+                                 "iterative_width(3)", "siw(3)", "lrta(h_max)")
+    """Planner specs: ``bfs``, ``graphplan``, ``astar(H)``, ``gbfs(H)``, ``lrta(H)``, ``iw(K)``,
+    ``iterative_width(K)``, ``siw(K)``."""
     max_expansions: int = 500_000
     """States a graph search may expand per problem."""
+    max_levels: int = 100
+    """Planning-graph layers GRAPHPLAN may build per problem."""
 
     def __post_init__(self) -> None:
         if not self.planners:
@@ -95,6 +99,8 @@ class PlannersConfig:
             raise ConfigError(f"search.planners: a planner is listed twice: {list(self.planners)}")
         if self.max_expansions < 1:
             raise ConfigError(f"search.max_expansions must be >= 1, got {self.max_expansions}")
+        if self.max_levels < 1:
+            raise ConfigError(f"search.max_levels must be >= 1, got {self.max_levels}")
 
 
 @dataclass(frozen=True)
@@ -138,7 +144,7 @@ class Outcome:
     cost: float
     """Plan cost (``inf`` when unsolved)."""
     expanded: int
-    """States expanded (LRTA*: moves over all trials)."""
+    """States expanded (LRTA*: moves over all trials; GRAPHPLAN: planning-graph layers built)."""
     seconds: float
     """Wall time."""
     trials: int | None = None
@@ -149,6 +155,10 @@ def _solve(spec: str, problem: StripsProblem, cfg: SearchJobConfig) -> Outcome:
     kind, arg = _SPEC.match(spec).groups()   # checked by PlannersConfig
     budget = cfg.search.max_expansions
     t = time.perf_counter()
+    if kind == "graphplan":
+        plan = graphplan(problem, max_levels=cfg.search.max_levels)
+        cost = sum(problem.operators[i].cost for i in plan.plan) if plan.solved else float("inf")
+        return Outcome(cost, plan.levels, time.perf_counter() - t)
     if kind == "lrta":
         res = lrta_star(problem, HEURISTICS[arg], cfg.lrta)
         moves = sum(int(c) for c in res.trial_costs if c < float("inf"))
@@ -239,7 +249,7 @@ def plot_planners(path: Any, results: dict[str, list[Outcome]], optima: list[flo
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     axes[0].boxplot([[max(o.expanded, 1) for o in results[n]] for n in names], tick_labels=names)
     axes[0].set_yscale("log")
-    axes[0].set_ylabel("states expanded (LRTA*: moves, all trials)")
+    axes[0].set_ylabel("states expanded (LRTA*: moves; GRAPHPLAN: layers)")
     ratios = [[o.cost / c for o, c in zip(results[n], optima, strict=True) if np.isfinite(o.cost)] for n in names]
     axes[1].boxplot(ratios, tick_labels=names)
     axes[1].axhline(1.0, color="k", lw=0.8, ls="--")

@@ -1,2 +1,2 @@
-"""Classical planning: grounded STRIPS problems, delete-relaxation heuristics, graph search, iterated width and
-LRTA*."""
+"""Classical planning: grounded STRIPS problems, GRAPHPLAN, delete-relaxation heuristics, graph search, iterated
+width and LRTA*."""
