@@ -121,6 +121,14 @@ def test_astar_with_h_max_is_optimal_and_expands_fewer_states_than_blind_search(
         assert informed.expanded <= uninformed.expanded
 
 
+def test_astar_with_the_exact_distance_expands_only_one_optimal_path():
+    # the shortest-path value function (what value iteration or LRTA* converges to) is the perfect heuristic
+    for problem in random_blocks_problems(5, 4, seed=15):
+        exact = goal_distances(problem)
+        found = astar(problem, lambda p, s: float(exact.get(s, math.inf)))
+        assert found.cost == exact[problem.init] == found.expanded
+
+
 def test_greedy_best_first_finds_valid_plans_no_shorter_than_the_optimum():
     for problem in random_blocks_problems(5, 6, seed=6):
         found = greedy_best_first(problem, h_ff)
