@@ -266,6 +266,8 @@ def test_bad_inputs_name_what_is_wrong():
         blocks_world(3, ((0, 1),), ((0, 1, 2),))
     with pytest.raises(ConfigError, match="cost"):
         Operator("x", frozenset(), frozenset({0}), frozenset(), cost=0.0)
+    with pytest.raises(ConfigError, match="at least 2 blocks"):
+        random_blocks_problems(1, 1, seed=0)
     with pytest.raises(ConfigError, match="max_trials"):
         LRTAConfig(max_trials=0)
     problem = blocks_world(2, ((0,), (1,)), ((0, 1),))

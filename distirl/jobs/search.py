@@ -32,7 +32,7 @@ from distirl.search.graph_search import (
 from distirl.search.graphplan import graphplan
 from distirl.search.heuristics import HEURISTICS
 from distirl.search.lrta import LRTAConfig, lrta_star
-from distirl.search.strips import StripsProblem, random_blocks_problems
+from distirl.search.strips import StripsProblem, is_valid_plan, random_blocks_problems
 
 _SPEC = re.compile(r"^(bfs|graphplan|astar|gbfs|iw|iterative_width|siw|lrta)(?:\((\w+)\))?$")
 _TAKES_HEURISTIC = ("astar", "gbfs", "lrta")
@@ -71,8 +71,9 @@ class BlocksDomainConfig:
     """Problems with a random initial and goal configuration, drawn from ``run.seed``."""
 
     def __post_init__(self) -> None:
-        if not 1 <= self.blocks <= 10:
-            raise ConfigError(f"domain.blocks must be in [1, 10], got {self.blocks}")
+        if not 2 <= self.blocks <= 10:
+            raise ConfigError(f"domain.blocks must be in [2, 10] (one block has a single configuration), got "
+                              f"{self.blocks}")
         if self.problems < 1:
             raise ConfigError(f"domain.problems must be >= 1, got {self.problems}")
 
@@ -147,6 +148,8 @@ class Outcome:
     """States expanded (LRTA*: moves over all trials; GRAPHPLAN: planning-graph layers built)."""
     seconds: float
     """Wall time."""
+    plan: tuple[int, ...] | None = None
+    """Operator indices of the plan found."""
     trials: int | None = None
     """LRTA* only: trials run."""
 
@@ -158,12 +161,12 @@ def _solve(spec: str, problem: StripsProblem, cfg: SearchJobConfig) -> Outcome:
     if kind == "graphplan":
         plan = graphplan(problem, max_levels=cfg.search.max_levels)
         cost = sum(problem.operators[i].cost for i in plan.plan) if plan.solved else float("inf")
-        return Outcome(cost, plan.levels, time.perf_counter() - t)
+        return Outcome(cost, plan.levels, time.perf_counter() - t, plan.plan)
     if kind == "lrta":
         res = lrta_star(problem, HEURISTICS[arg], cfg.lrta)
         moves = sum(int(c) for c in res.trial_costs if c < float("inf"))
         cost = res.trial_costs[-1] if res.converged else float("inf")
-        return Outcome(cost, moves, time.perf_counter() - t, res.trials)
+        return Outcome(cost, moves, time.perf_counter() - t, res.plan if res.converged else None, res.trials)
     runners: dict[str, Callable[[], SearchResult]] = {
         "bfs": lambda: breadth_first(problem, max_expansions=budget),
         "astar": lambda: astar(problem, HEURISTICS[arg], max_expansions=budget),
@@ -173,7 +176,7 @@ def _solve(spec: str, problem: StripsProblem, cfg: SearchJobConfig) -> Outcome:
         "siw": lambda: serialized_iw(problem, int(arg), max_expansions=budget),
     }
     found = runners[kind]()
-    return Outcome(found.cost, found.expanded, time.perf_counter() - t)
+    return Outcome(found.cost, found.expanded, time.perf_counter() - t, found.plan)
 
 
 def _atomic_widths(problems: list[StripsProblem], widths: tuple[int, ...], budget: int) -> dict[str, Any]:
@@ -212,6 +215,8 @@ def run_search(cfg: SearchJobConfig, folder: Any, ctx: JobContext) -> dict[str, 
         row: dict[str, Any] = {"optimal_cost": reference.cost, "bfs_expanded": reference.expanded}
         for spec in cfg.search.planners:
             out = _solve(spec, problem, cfg)
+            if out.plan is not None and not is_valid_plan(problem, out.plan):
+                raise RuntimeError(f"planner {spec} returned a plan that does not reach the goal of problem {index}")
             results[spec].append(out)
             name = label(spec)
             row |= {f"{name}_cost": out.cost, f"{name}_expanded": out.expanded, f"{name}_ms": 1e3 * out.seconds}

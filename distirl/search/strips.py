@@ -175,7 +175,9 @@ def random_towers(n: int, rng: np.random.Generator) -> Towers:
 
 
 def random_blocks_problems(n: int, count: int, seed: int) -> list[StripsProblem]:
-    """``count`` blocks-world problems with random initial and goal configurations (never equal)."""
+    """``count`` blocks-world problems with random initial and goal configurations (never equal; ``n >= 2``)."""
+    if n < 2:
+        raise ConfigError(f"blocks: random problems need at least 2 blocks (one block has one configuration), got {n}")
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < count:
