@@ -12,8 +12,10 @@ import zmq
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from distirl.transport.auth import Endpoint
+from distirl.transport import channel
+from distirl.transport.auth import Endpoint, curve_client
 from distirl.transport.channel import (
+    FRAME_HEADROOM,
     FrameDecoder,
     TrajectoryReceiver,
     TrajectorySender,
@@ -88,6 +90,9 @@ def _header(**changes) -> bytes:
     ([_header()], "frame_count"),
     ([_header(actor_id=-1), b"\0" * 8], "bad_header"),
     ([_header(arrays=[["a", "float32", [-2]]]), b"\0" * 8], "bad_header"),
+    ([_header(arrays=[["a", "float32", [2**39, 2**39, 0]]]), b""], "too_large"),   # empty, yet absurd dims
+    ([_header(v=True), b"\0" * 8], "bad_version"),
+    ([_header(v=1.0), b"\0" * 8], "bad_version"),
 ])
 def test_malformed_messages_are_rejected_with_a_reason(frames, reason):
     with pytest.raises(WireError) as info:
@@ -257,7 +262,7 @@ def test_a_frame_over_the_limit_is_refused_before_it_is_buffered():
     sender = TrajectorySender(receiver.endpoint)
     try:
         assert sum(a.nbytes for a in frag.arrays().values()) < limit
-        big = np.zeros(limit, np.uint8)
+        big = np.zeros(limit + FRAME_HEADROOM, np.uint8)
         sender.send_message(Message("fragment", 1, 0, 0, {"x": big}))           # ZeroMQ drops this peer
         time.sleep(0.3)
         sender.close()
@@ -265,6 +270,97 @@ def test_a_frame_over_the_limit_is_refused_before_it_is_buffered():
         sender.send(frag)
         got = _recv_within(receiver, 5)
         assert got is not None and got.seq == frag.seq and receiver.decoder.received == 1
+    finally:
+        sender.close()
+        receiver.close()
+
+
+def _insider(receiver) -> zmq.Socket:
+    """A raw PUSH socket with sender 0's keys: it may send any frames at all."""
+    sock = zmq.Context.instance().socket(zmq.PUSH)
+    curve_client(sock, receiver.endpoint)
+    sock.connect(receiver.address)
+    return sock
+
+
+def test_a_frame_just_under_the_limit_is_rejected_and_counted_and_the_peer_kept():
+    receiver = TrajectoryReceiver(max_bytes=1 << 20)
+    sock = _insider(receiver)
+    try:
+        n = (1 << 20) - 1                       # with the header over the limit; with Curve's framing over it too
+        sock.send_multipart([_header(arrays=[["x", "uint8", [n]]]), bytes(n)])
+        sock.send_multipart(VALID)
+        got = _recv_within(receiver, 5)
+        assert got is not None and receiver.decoder.rejected["too_large"] == 1
+    finally:
+        sock.close(linger=0)
+        receiver.close()
+
+
+def test_recv_returns_within_its_timeout_when_the_message_polled_is_gone(monkeypatch):
+    # with no headroom, Curve's framing takes this frame over ZeroMQ's limit after poll has seen it arrive
+    monkeypatch.setattr(channel, "FRAME_HEADROOM", 0)
+    receiver = TrajectoryReceiver(max_bytes=1 << 20)
+    sock = _insider(receiver)
+    try:
+        n = (1 << 20) - 1
+        sock.send_multipart([_header(arrays=[["x", "uint8", [n]]]), bytes(n)])
+        assert receiver.poll(2000)
+        result: list = []
+        waiter = threading.Thread(target=lambda: result.append(receiver.recv(500)), daemon=True)
+        waiter.start()
+        waiter.join(2.0)
+        blocked = waiter.is_alive()
+        if blocked:                          # a blocking read waits for the next message: give it one, then fail
+            sock.send_multipart(VALID)
+            waiter.join(5.0)
+        assert not blocked and result == [None]
+    finally:
+        sock.close(linger=0)
+        receiver.close()
+
+
+@pytest.mark.parametrize("frames, reason", [
+    ([b""] * 20_000, "frame_count"),                                 # endless empty frames
+    ([b"\0" * 60_000] * 40, "too_large"),                           # each frame small, 2.4 MB in all
+])
+def test_a_message_of_too_many_frames_or_bytes_is_let_go_and_counted(frames, reason):
+    receiver = TrajectoryReceiver(max_bytes=1 << 20)
+    sock = _insider(receiver)
+    try:
+        sock.send_multipart([_header(), *frames])
+        sock.send_multipart(VALID)
+        got = _recv_within(receiver, 5)
+        assert got is not None and receiver.decoder.rejected[reason] == 1
+        assert receiver.decoder.received == 1
+    finally:
+        sock.close(linger=0)
+        receiver.close()
+
+
+def test_a_flood_of_keyless_handshakes_neither_stalls_the_receiver_nor_goes_uncounted():
+    """Refusals are counted by a thread of their own: left unread, a few thousand of them stalled the socket."""
+    import socket
+
+    receiver = TrajectoryReceiver()
+    sender = TrajectorySender(receiver.endpoint)
+    host, port = receiver.address[len("tcp://"):].rsplit(":", 1)
+    greeting = b"\xff" + b"\0" * 8 + b"\x7f\x03\x00" + b"NULL".ljust(20, b"\0") + b"\0" * 32   # ZMTP 3.0, no keys
+    try:
+        for _ in range(30):                                   # 3,000 handshakes, 100 at a time
+            peers = [socket.create_connection((host, int(port)), timeout=2) for _ in range(100)]
+            for peer in peers:
+                peer.sendall(greeting)
+            time.sleep(0.1)
+            for peer in peers:
+                peer.close()
+        sender.send(make_fragment(seq=5))
+        got = _recv_within(receiver, 5)
+        assert got is not None and got.seq == 5
+        deadline = time.monotonic() + 5
+        while receiver.refused < 2_500 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert receiver.refused >= 2_500
     finally:
         sender.close()
         receiver.close()

@@ -83,6 +83,9 @@ class CurveServer:
     pair for each of ``senders`` senders, admits only those through a ZAP handler on ``ctx`` (one per context), and
     counts failed handshakes."""
 
+    POLL_MS = 100
+    """How often the refusal counter checks whether it should stop."""
+
     def __init__(self, ctx: zmq.Context, sock: zmq.Socket, senders: int = 1) -> None:
         server_public, server_secret = zmq.curve_keypair()
         self.clients = [zmq.curve_keypair() for _ in range(max(1, senders))]
@@ -92,12 +95,29 @@ class CurveServer:
         sock.curve_secretkey = server_secret
         sock.curve_publickey = server_public
         sock.curve_server = True
-        self._monitor = sock.get_monitor_socket(zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
-                                                | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
-                                                | zmq.EVENT_HANDSHAKE_FAILED_AUTH)
+        monitor = sock.get_monitor_socket(zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
+                                          | zmq.EVENT_HANDSHAKE_FAILED_AUTH)
         self._lock = threading.Lock()
         self._refused = 0
+        self._stop = threading.Event()
+        # Drained all the time by its own thread (the only user of the monitor socket from here on): left unread,
+        # a few thousand refusals fill its queue and stall the receiving socket's I/O thread.
+        self._counter = threading.Thread(target=self._count_refusals, args=(monitor,), daemon=True,
+                                         name="curve-refusals")
+        self._counter.start()
         self.server_public = server_public
+
+    def _count_refusals(self, monitor: zmq.Socket) -> None:
+        try:
+            while not self._stop.is_set():
+                if not monitor.poll(self.POLL_MS):
+                    continue
+                event = parse_monitor_message(monitor.recv_multipart())
+                if event["event"] in HANDSHAKE_FAILURES:
+                    with self._lock:
+                        self._refused += 1
+        finally:
+            monitor.close(linger=0)
 
     def endpoint(self, address: str, sender: int = 0) -> Endpoint:
         """The :class:`Endpoint` of ``address`` for sender ``sender`` (its own client pair)."""
@@ -108,15 +128,12 @@ class CurveServer:
     def refused(self) -> int:
         """Handshakes refused so far (wrong or missing keys, another mechanism)."""
         with self._lock:
-            while self._monitor.poll(0):
-                event = parse_monitor_message(self._monitor.recv_multipart())
-                if event["event"] in HANDSHAKE_FAILURES:
-                    self._refused += 1
             return self._refused
 
     def close(self) -> None:
-        """Stop the ZAP handler and the monitor."""
-        self._monitor.close(linger=0)
+        """Stop the ZAP handler and the refusal counter."""
+        self._stop.set()
+        self._counter.join(timeout=5 * self.POLL_MS / 1000)
         self.auth.stop()
 
 

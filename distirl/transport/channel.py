@@ -4,8 +4,11 @@ PULLs them.
 High-water marks bound the queue on both ends, so a slow learner makes senders block instead of
 growing memory. With ``transport.curve`` (the default) the stream is CurveZMQ-encrypted and only senders holding
 the receiver's per-run keys get through (:mod:`distirl.transport.auth`); refused handshakes are counted.
-ZeroMQ disconnects a peer whose frame exceeds the message limit before buffering it; malformed messages are
-rejected, counted by reason, and logged once per reason.
+ZeroMQ disconnects a peer whose frame exceeds the message limit (plus :data:`FRAME_HEADROOM`) before buffering
+it; the receiver reads a message frame by frame and lets go of one with too many frames or bytes in all; malformed
+messages are rejected, counted by reason, and logged once per reason. ZeroMQ delivers a message only once all its
+frames have arrived, so a sender that never finishes one costs libzmq's buffer what it has sent of it: with Curve
+only a holder of the run's keys can do that.
 """
 from __future__ import annotations
 
@@ -20,10 +23,25 @@ import numpy as np
 import zmq
 
 from distirl.transport.auth import CurveServer, Endpoint, curve_client, sender_of
-from distirl.transport.wire import DEFAULT_MAX_BYTES, MAX_HEADER_BYTES, Message, WireError, decode, encode, pack, unpack
+from distirl.transport.wire import (
+    DEFAULT_MAX_BYTES,
+    MAX_ARRAYS,
+    MAX_HEADER_BYTES,
+    Message,
+    WireError,
+    decode,
+    encode,
+    pack,
+    unpack,
+)
 from distirl.types import Fragment
 
 log = logging.getLogger(__name__)
+
+FRAME_HEADROOM = 4096
+"""Bytes by which ZeroMQ's per-frame limit exceeds the message limit: Curve's framing adds a few dozen bytes to
+each frame, so a frame near the limit still arrives and is rejected (counted) by :func:`decode` instead of
+dropping its peer."""
 
 
 @dataclass(frozen=True)
@@ -153,12 +171,16 @@ class FrameDecoder:
         try:
             item = self._parse(decode(frames, max_bytes=self._max_bytes))
         except WireError as exc:
-            if self.rejected[exc.reason] == 0:
-                log.warning("rejected a malformed message (%s); further ones are only counted", exc)
-            self.rejected[exc.reason] += 1
+            self.reject(exc)
             return None
         self.received += 1
         return item
+
+    def reject(self, exc: WireError) -> None:
+        """Count a rejected message by its reason (logging the first of each reason)."""
+        if self.rejected[exc.reason] == 0:
+            log.warning("rejected a malformed message (%s); further ones are only counted", exc)
+        self.rejected[exc.reason] += 1
 
     @property
     def num_rejected(self) -> int:
@@ -182,13 +204,14 @@ class TrajectoryReceiver:
         self._sock = self._ctx.socket(zmq.PULL)
         self._sock.setsockopt(zmq.RCVHWM, config.rcvhwm)
         self._sock.setsockopt(zmq.LINGER, 0)
-        self._sock.setsockopt(zmq.MAXMSGSIZE, max_bytes)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, max_bytes + FRAME_HEADROOM)
         self.curve = CurveServer(self._ctx, self._sock, senders) if config.curve else None
         port = self._sock.bind_to_random_port(f"tcp://{host}")
         self.address = f"tcp://{host}:{port}"
         self.endpoint = self.endpoint_for(0)
         self.last_sender: int | None = None
         self.decoder = FrameDecoder(max_bytes, parse)
+        self.max_bytes = max_bytes
         self.bytes_received = 0
 
     def endpoint_for(self, sender: int) -> Endpoint:
@@ -200,13 +223,40 @@ class TrajectoryReceiver:
         return bool(self._sock.poll(timeout_ms))
 
     def recv(self, timeout_ms: int) -> Any | None:
-        """The next valid fragment (or parsed message), or None when nothing valid arrived within ``timeout_ms``."""
+        """The next valid fragment (or parsed message), or None when nothing valid arrived within ``timeout_ms``
+        (it never blocks longer: a message that ``poll`` saw but whose peer ZeroMQ then dropped is no message)."""
         if not self.poll(timeout_ms):
             return None
-        frames = self._sock.recv_multipart(copy=False)
-        self.bytes_received += sum(len(f.buffer) for f in frames)
-        self.last_sender = sender_of(frames[0]) if self.curve else None
-        return self.decoder.accept(frames)
+        try:
+            first = self._sock.recv(zmq.NOBLOCK, copy=False)
+        except zmq.Again:
+            return None
+        self.last_sender = sender_of(first) if self.curve else None
+        frames = self._read_rest(first)
+        return None if frames is None else self.decoder.accept(frames)
+
+    def _read_rest(self, first: zmq.Frame) -> list | None:
+        """The frames of the message that starts with ``first``; past ``MAX_ARRAYS + 1`` frames or ``max_bytes``
+        in all, the rest is read and let go one frame at a time and the message is counted as rejected (None), so
+        a message of endless small frames holds no more than the limit here."""
+        frames, size, error = [first], len(first.buffer), None
+        more = first.more
+        while more:
+            frame = self._sock.recv(copy=False)    # the rest of a message is delivered with its first frame
+            more, size = frame.more, size + len(frame.buffer)
+            if error is None and len(frames) > MAX_ARRAYS:
+                error = WireError("frame_count", f"more than {MAX_ARRAYS + 1} frames")
+            elif error is None and size > self.max_bytes:
+                error = WireError("too_large", f"message exceeds the limit of {self.max_bytes} bytes")
+            if error is None:
+                frames.append(frame)
+            else:
+                frames.clear()
+        self.bytes_received += size
+        if error is not None:
+            self.decoder.reject(error)
+            return None
+        return frames
 
     @property
     def refused(self) -> int:

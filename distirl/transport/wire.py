@@ -6,8 +6,8 @@ Header (a msgpack map)::
      "arrays": [[name, dtype, shape], ...], "meta": {str: int | float | str | bool}}
 
 Decoding checks the header's keys and types, each dtype against an allow-list, each frame's size
-against dtype x shape, and the total size against a limit; anything else raises
-:class:`WireError` with a short ``reason`` used for counting.
+against dtype x shape, every shape (zero-sized ones too, with their zeros read as ones) and the total size
+against a limit; anything else raises :class:`WireError` with a short ``reason`` used for counting.
 """
 from __future__ import annotations
 
@@ -99,7 +99,7 @@ def decode(frames: Sequence[Any], *, max_bytes: int = DEFAULT_MAX_BYTES) -> Mess
     if not isinstance(header, dict) or set(header) != _HEADER_KEYS:
         keys = sorted(header) if isinstance(header, dict) else type(header).__name__
         raise WireError("bad_header", f"header keys {keys}, expected {sorted(_HEADER_KEYS)}")
-    if header["v"] != SCHEMA_VERSION:
+    if type(header["v"]) is not int or header["v"] != SCHEMA_VERSION:
         raise WireError("bad_version", f"schema version {header['v']!r}, expected {SCHEMA_VERSION}")
     if header["kind"] not in KINDS:
         raise WireError("bad_kind", f"kind {header['kind']!r} not in {KINDS}")
@@ -120,8 +120,11 @@ def decode(frames: Sequence[Any], *, max_bytes: int = DEFAULT_MAX_BYTES) -> Mess
         name, dtype, shape = _spec(spec)
         if name in arrays:
             raise WireError("bad_header", f"array {name!r} appears twice")
+        itemsize = np.dtype(dtype).itemsize
+        if math.prod(max(n, 1) for n in shape) * itemsize > max_bytes:   # zero-sized arrays too: no huge dims
+            raise WireError("too_large", f"array {name!r}: shape {list(shape)} exceeds the limit of {max_bytes} bytes")
         buf = _buffer(frame)
-        expected = math.prod(shape) * np.dtype(dtype).itemsize
+        expected = math.prod(shape) * itemsize
         if len(buf) != expected:
             raise WireError("size_mismatch",
                             f"array {name!r}: {len(buf)} bytes, header says {dtype}{shape} = {expected}")
@@ -129,7 +132,10 @@ def decode(frames: Sequence[Any], *, max_bytes: int = DEFAULT_MAX_BYTES) -> Mess
         if total > max_bytes:
             raise WireError("too_large", f"message exceeds the limit of {max_bytes} bytes")
         arr = np.frombuffer(buf, dtype=dtype) if expected else np.empty(0, dtype=dtype)
-        arrays[name] = arr.reshape(shape)
+        try:
+            arrays[name] = arr.reshape(shape)
+        except ValueError as exc:   # not expected after the checks above; never let it escape as a crash
+            raise WireError("bad_shape", f"array {name!r}: {exc}") from None
     return Message(kind=header["kind"], actor_id=actor_id, seq=seq, policy_version=version,
                    arrays=arrays, meta=meta)
 
