@@ -54,6 +54,8 @@ def test_episode_message_round_trip_is_exact():
     (lambda m: m.arrays.pop("actions"), "array 'actions' missing"),
     (lambda m: m.arrays.update(obs=m.arrays["obs"][:3]), "must have one row more than actions"),
     (lambda m: m.meta.update(env_steps=1), "env_steps 1 < decisions 5"),
+    (lambda m: m.meta.update(plans=-1), "negative counters"),
+    (lambda m: m.meta.update(evaluations=-40), "negative counters"),
 ])
 def test_malformed_episode_messages_name_the_field(mutate, match):
     msg = episode_message(_episode(), worker_id=0, seq=0, version=1)
@@ -91,22 +93,31 @@ def test_ray_collector_equals_local_collector_and_survives_garbage(ray_session):
         s2 = np.concatenate([e.obs[1:] for e in rand_local])
         model.train(s, a, s2)
         ray_c.set_model(model)
-        # garbage on the queue from a peer with the keys: counted by reason, and no episode is lost;
-        # a peer without them is refused at the handshake
+        # garbage and forgeries on the queue from a peer with worker 0's keys: counted by reason, and no episode is
+        # lost (seed 22 is worker 1's: a forged claim on it is rejected and the real one still arrives); a peer
+        # without the keys is refused at the handshake
         insider = TrajectorySender(ray_c.receiver.endpoint)
         stranger = zmq.Context.instance().socket(zmq.PUSH)
         stranger.connect(ray_c.receiver.endpoint.address)
         stranger.send_multipart([b"\x00garbage"])
         insider.send_frames([b"\x00garbage"])
         insider.send_frames(encode(episode_message(_episode(), worker_id=9, seq=0, version=1))[:1])
-        insider.send_frames(encode(episode_message(_episode(), worker_id=9, seq=1, version=1)))   # seed 77: unasked
+        insider.send_frames(encode(episode_message(_episode(), worker_id=9, seq=1, version=1)))   # no worker 9
+        forged = _episode(seed=22, actions=np.zeros((5, 1), np.float32))
+        insider.send_message(episode_message(forged, worker_id=1, seq=10 ** 6, version=1))        # as worker 1
+        insider.send_message(episode_message(forged, worker_id=0, seq=10 ** 6, version=1))        # not its seed
+        insider.send_message(episode_message(_episode(obs=np.full((6, 3), np.nan, np.float32)), worker_id=0,
+                                             seq=10 ** 6, version=1))
         mpc_local, mpc_ray = local.collect("mpc", [21, 22, 23]), ray_c.collect("mpc", [21, 22, 23])
         insider.close()
         stranger.close(linger=0)
         _same(mpc_local, mpc_ray)
         assert all(e.plans == 8 and e.evaluations == 8 * 40 for e in mpc_ray)      # 16 steps / repeat 2 decisions
-        assert ray_c.rejected == {"bad_header": 1, "frame_count": 1} and ray_c.unexpected == 1
-        assert ray_c.receiver.refused >= 1
+        assert ray_c.rejected == {"bad_header": 1, "frame_count": 1, "unknown_actor": 1, "impersonation": 1,
+                                  "unassigned_seed": 1, "not_finite": 1} and ray_c.unexpected == 0
+        counters = ray_c.counters()
+        assert counters["dropped_messages"] == 6 and counters["rejected_impersonation"] == 1
+        assert counters["admitted_episodes"] == 6 and counters["refused_handshakes"] >= 1
     finally:
         ray_c.close()
 
@@ -133,7 +144,7 @@ def test_mpc_job_with_rollout_workers_matches_in_process(tmp_path, ray_session):
     local = run("local", ["model.history=1"])
     remote = run("workers", ["model.history=1", "actors.rollout_workers=2", "actors.collector_cpus=0.5"])
     assert remote["rollout_workers"] == 2 and local["rollout_workers"] == 0 and remote["dropped_messages"] == 0
-    assert remote["unexpected_episodes"] == 0
+    assert remote["unexpected_episodes"] == 0 and remote["admitted_episodes"] == remote["received_messages"] > 0
     assert remote["env_steps"] == local["env_steps"] and remote["eval_returns"] == local["eval_returns"]
     assert remote["evaluations_per_plan"] == local["evaluations_per_plan"] > 0
 

@@ -4,22 +4,31 @@ K ``EpisodeWorker`` actors each hold the environment, a copy of the dynamics mod
 MPC controller. The driver assigns episode seeds; each worker runs its episodes (uniform-random or MPC) and
 PUSHes every one over the ZeroMQ queue as an ``episode`` message. ``RayCollector`` is the driver's side and a
 :class:`~distirl.planning.loop.Collector` for :class:`~distirl.planning.loop.ModelBasedRL`.
+
+The driver's gates are the learner's (see ``distirl.rl.admission``): the transport checks syntax (header, dtypes,
+a message limit derived from the largest legitimate episode, ``EpisodeSpec.expected_bytes``), then
+:func:`distirl.planning.admission.check_episode` checks meaning. A rejected episode is counted by reason and
+dropped, never raised; a forged episode cannot take the place of an honest one, because it is rejected before it
+consumes the seed.
 """
 from __future__ import annotations
 
 import os
 import time
+from collections import Counter
 from typing import Any
 
 import numpy as np
 import ray
 
 from distirl.actors.cluster import PLACE_TIMEOUT_S, ensure_ray, place
+from distirl.planning.admission import EpisodeGate, EpisodeSpec, ReceivedEpisode
 from distirl.planning.dynamics import DynamicsConfig, DynamicsModel
 from distirl.planning.loop import Episode, LocalCollector, Policy
 from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig
+from distirl.rl.admission import rejection_counters
 from distirl.transport.auth import Endpoint
-from distirl.transport.channel import TrajectoryReceiver, TrajectorySender, TransportConfig
+from distirl.transport.channel import TrajectoryReceiver, TrajectorySender, TransportConfig, message_limit
 from distirl.transport.wire import Message, WireError
 
 _META_TYPES = {"ret": float, "env_steps": int, "terminated": bool, "seed": int, "plan_ms": float, "plans": int,
@@ -53,6 +62,52 @@ def message_episode(message: Message) -> Episode:
         return Episode(obs=np.array(message.arrays["obs"]), actions=np.array(message.arrays["actions"]), **meta)
     except (TypeError, ValueError) as exc:
         raise WireError("bad_episode", str(exc)) from None
+
+
+def received_episode(message: Message) -> ReceivedEpisode:
+    """The receiver's parse: :func:`message_episode` plus the header's actor id, sequence number and version."""
+    return ReceivedEpisode(actor_id=message.actor_id, seq=message.seq, policy_version=message.policy_version,
+                           episode=message_episode(message))
+
+
+class EpisodeInbox:
+    """The driver's PULL socket (Curve, one key pair per worker, a limit derived from ``spec``) and its gate."""
+
+    def __init__(self, spec: EpisodeSpec, transport: TransportConfig = TransportConfig(),
+                 host: str = "127.0.0.1") -> None:
+        self.spec = spec
+        self.max_bytes = message_limit(transport, spec.expected_bytes())
+        self.receiver = TrajectoryReceiver(host, transport, parse=received_episode, max_bytes=self.max_bytes,
+                                           senders=spec.num_workers)
+        self.gate = EpisodeGate(spec)
+        self._refused_at_close: int | None = None
+
+    def take(self, timeout_ms: int, driver_version: int) -> Episode | None:
+        """The next admitted episode, or None when nothing arrived within ``timeout_ms`` or what arrived was
+        rejected (counted)."""
+        r = self.receiver.recv(timeout_ms)
+        if r is None or not self.gate.admit(r, driver_version, self.receiver.last_sender):
+            return None
+        return r.episode
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Messages rejected so far by reason, the transport's and admission's together."""
+        return dict(Counter(self.receiver.decoder.rejected) + self.gate.rejected)
+
+    def counters(self) -> dict[str, int]:
+        """``dropped_messages``, ``rejected_<reason>``, ``refused_handshakes`` (as the learner reports them) and the
+        received and admitted counts."""
+        refused = self.receiver.refused if self._refused_at_close is None else self._refused_at_close
+        out = rejection_counters(self.receiver.decoder.rejected, self.gate.rejected, refused)
+        out.update(received_messages=self.receiver.decoder.received, admitted_episodes=self.gate.admitted)
+        return out
+
+    def close(self) -> None:
+        """Close the socket (once; the counters stay readable)."""
+        if self._refused_at_close is None:
+            self._refused_at_close = self.receiver.refused
+            self.receiver.close()
 
 
 @ray.remote
@@ -114,8 +169,19 @@ class RayCollector:
 
         if num_workers < 1:
             raise ValueError(f"actors.rollout_workers must be >= 1 for a Ray collector, got {num_workers}")
+        import gymnasium as gym
+
+        import distirl.envs  # noqa: F401  (registers the distirl/ ids)
+
+        env = gym.make(env_id, **env_kwargs)
+        try:
+            spec = EpisodeSpec.from_env(env, action_repeat=action_repeat, num_workers=num_workers, lower=lower,
+                                        upper=upper, budget=planner.budget)
+        finally:
+            env.close()
         ensure_ray(address)
-        self.receiver = TrajectoryReceiver("127.0.0.1", transport, parse=message_episode, senders=num_workers)
+        self.inbox = EpisodeInbox(spec, transport)
+        self.receiver = self.inbox.receiver
         self.workers = [
             EpisodeWorker.options(num_cpus=cpus).remote(
                 worker_id=i, env_id=env_id, env_kwargs=dict(env_kwargs), action_repeat=action_repeat,
@@ -126,16 +192,21 @@ class RayCollector:
         try:
             place(self.workers, "episode worker", cpus, place_timeout_s)
         except BaseException:
-            self.receiver.close()
+            self.inbox.close()
             raise
         self.version, self.timeout_s = -1, timeout_s
         self.unexpected = 0
-        """Valid episodes that were not asked for in the current round (duplicates, or left from a failed round)."""
+        """Admitted episodes that were not asked for in the current round (left from a failed round)."""
 
     @property
     def rejected(self) -> dict[str, int]:
-        """Malformed messages rejected so far, by reason."""
-        return dict(self.receiver.decoder.rejected)
+        """Messages rejected so far (malformed or not admissible), by reason."""
+        return self.inbox.rejected
+
+    def counters(self) -> dict[str, int]:
+        """What was kept out (``dropped_messages``, ``rejected_<reason>``, ``refused_handshakes``), received and
+        admitted episodes, and ``unexpected_episodes``: metrics and summary keys."""
+        return {**self.inbox.counters(), "unexpected_episodes": self.unexpected}
 
     def set_model(self, model: DynamicsModel) -> None:
         """Publish the model's weights once in the object store; wait until every worker holds them."""
@@ -148,11 +219,14 @@ class RayCollector:
         if len(set(seeds)) != len(seeds):
             raise ValueError("collect: seeds must be distinct")
         k = len(self.workers)
-        calls = [w.run.remote(policy, seeds[i::k], self.version) for i, w in enumerate(self.workers) if seeds[i::k]]
+        shares = [seeds[i::k] for i in range(k)]
+        for i, share in enumerate(shares):
+            self.inbox.gate.assign(i, share)               # before the worker can send: its seeds, its alone
+        calls = [w.run.remote(policy, shares[i], self.version) for i, w in enumerate(self.workers) if shares[i]]
         wanted, got = set(seeds), {}
         deadline = time.monotonic() + self.timeout_s
         while len(got) < len(wanted):
-            ep = self.receiver.recv(timeout_ms=200)
+            ep = self.inbox.take(200, max(self.version, 0))   # workers send random episodes as version 0
             if ep is not None:
                 if ep.seed in wanted and ep.seed not in got:
                     got[ep.seed] = ep
@@ -174,4 +248,4 @@ class RayCollector:
         """Kill the workers and close the socket."""
         for w in self.workers:
             ray.kill(w)
-        self.receiver.close()
+        self.inbox.close()

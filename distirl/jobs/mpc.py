@@ -191,6 +191,8 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
         for it in range(cfg.train.iterations):
             row = mbrl.iteration()
             row["iteration"] = it + 1
+            if cfg.actors.rollout_workers > 0:
+                row.update(collector.counters())            # what the episode gates kept out, so far
             if mbrl.heldout:
                 row.update(prediction_errors(model, as_pairs(mbrl.heldout), h_err))
             folder.log(mbrl.env_steps, row)
@@ -233,9 +235,11 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
         "decisions_before_eval": decisions_before,
         "planner_actors": cfg.actors.num_planners,
         "rollout_workers": cfg.actors.rollout_workers,
-        "dropped_messages": sum(collector.rejected.values()) if cfg.actors.rollout_workers else 0,
+        "dropped_messages": 0,
         "restarts": 0,
-        "unexpected_episodes": collector.unexpected if cfg.actors.rollout_workers else 0,
+        "unexpected_episodes": 0,
+        # dropped_messages, rejected_<reason>, refused_handshakes, admitted_episodes, unexpected_episodes
+        **(collector.counters() if cfg.actors.rollout_workers > 0 else {}),
     }
     if cfg.env.id.startswith("distirl/CartpoleSwing"):
         summary["cartpole_held_upright_episodes"] = cartpole_held(episodes)
