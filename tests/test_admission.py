@@ -45,6 +45,13 @@ POISONED = [
     ("nan log-prob", _poison("log_probs", lambda: np.nan), "not_finite"),
     ("nan value", _poison("values", lambda: np.nan), "not_finite"),
     ("nan episode return", _poison("episode_returns", lambda: np.nan), "not_finite"),
+    ("reward 3e38", _poison("rewards", lambda: 3e38), "out_of_range"),
+    ("observation -2e6", _poison("obs", lambda: -2e6), "out_of_range"),
+    ("next observation 2e6", _poison("next_obs", lambda: 2e6), "out_of_range"),
+    ("action 1e7", _poison("actions", lambda: 1e7), "out_of_range"),
+    ("log-prob -1e30", _poison("log_probs", lambda: -1e30), "out_of_range"),
+    ("value 1e20", _poison("values", lambda: 1e20), "out_of_range"),
+    ("episode return 2e9", _poison("episode_returns", lambda: 2e9), "out_of_range"),
     ("observation width 7", lambda: fragment(obs=np.zeros((4, 3, 7), np.float32),
                                              next_obs=np.zeros((4, 3, 7), np.float32)), "bad_shape"),
     ("fragment too long", lambda: fragment(**{k: np.zeros((5, 3) + s, d) for k, s, d in [
@@ -112,3 +119,16 @@ def test_a_sender_cannot_speak_for_another_actor():
     assert not gate.admit(fragment(actor_id=1), 3, sender=0)
     assert gate.rejected == {"impersonation": 1}
     assert gate.admit(fragment(actor_id=1), 3, sender=1) and gate.admit(fragment(actor_id=0, seq=9), 3)
+
+
+def test_magnitudes_up_to_the_bounds_are_admitted():
+    f = fragment()
+    for name in ("obs", "next_obs", "actions", "rewards", "log_probs", "values"):
+        arr = getattr(f, name).copy()
+        arr.reshape(-1)[:2] = SPEC.max_abs, -SPEC.max_abs
+        f = dataclasses.replace(f, **{name: arr})
+    f = dataclasses.replace(f, episode_returns=np.array([SPEC.max_abs_return, -SPEC.max_abs_return], np.float32),
+                            episode_lengths=np.array([3, 4], np.int64))
+    check_fragment(f, SPEC, 3, None)
+    with pytest.raises(ValueError, match="max_abs"):
+        dataclasses.replace(SPEC, max_abs=2e9)                  # above max_abs_return

@@ -365,6 +365,7 @@ def _summary(cfg: RLJobConfig, backend: Backend, metrics: dict[str, Any], *, eva
         "learner_recovery_s": [round(x, 2) for x in getattr(backend, "recovery_s", [])],
         "dropped_messages": int(metrics.get("dropped_messages", 0)),
         "dropped_stale": int(metrics.get("dropped_stale", 0)),
+        "nonfinite_updates": int(metrics.get("nonfinite_updates", 0)),
         "policy_version": int(metrics.get("policy_version", 0)),
         "updates": updates,
         "env_id": cfg.env.id,

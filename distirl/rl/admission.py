@@ -2,10 +2,10 @@
 against what the learner knows before it reaches a normaliser, a reward learner or an update.
 
 Checks: widths and dtypes against the environment's spaces, the configured fragment shape, finite values
-everywhere, discrete actions in range, a ``policy_version`` not ahead of the learner's, a known actor id that is
-the authenticated sender's own, and strictly increasing sequence numbers per actor (replays and duplicates are
-dropped). Each rejection is counted
-by reason; nothing raises.
+everywhere and magnitudes within :attr:`FragmentSpec.max_abs` (``out_of_range``), discrete actions in range, a
+``policy_version`` not ahead of the learner's, a known actor id that is the authenticated sender's own, and strictly
+increasing sequence numbers per actor (replays and duplicates are dropped). Each rejection is counted by reason;
+nothing raises.
 """
 from __future__ import annotations
 
@@ -20,6 +20,8 @@ import numpy as np
 from distirl.types import Fragment
 
 log = logging.getLogger(__name__)
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 SEQ_STRIDE = 1 << 32
 """Sequence numbers of a worker's k-th incarnation start at ``k * SEQ_STRIDE``, so a restarted worker's new
@@ -50,11 +52,31 @@ class FragmentSpec:
     """T, steps per fragment."""
     num_actors: int
     """Actor ids 0 .. num_actors - 1 are known."""
+    max_abs: float = 1e6
+    """Largest admissible magnitude of any observation, Box action, reward, log-probability or value. The envs of
+    ``configs/`` stay below about 1e3 in all of them (MuJoCo observations: tens, velocities included; rewards: tens
+    per step, Pendulum's down to -16; Gaussian and squashed log-probabilities: hundreds at most; values: returns
+    discounted, a few thousand), so 1e6 leaves three orders of magnitude to any honest worker while a fragment
+    can no longer carry 3e38. What the learner sums over admitted data stays within float32 with it: GAE and
+    returns are at most ``fragment_length * 3 * max_abs`` in magnitude (checked below), the observation statistics
+    are float64. A log-probability of -1e6 still overflows PPO's ratio exp(log pi - log pi_old) in float32; such an
+    update is rolled back (:mod:`distirl.rl.rollback`)."""
+    max_abs_return: float = 1e9
+    """Largest admissible magnitude of an episode return: a whole episode's rewards, so larger than ``max_abs``
+    (1e6 per step over 1000 steps, or 1e5 over the 10000-step episodes of the Quanser configs; HalfCheetah's
+    experts reach about 1.2e4). Only averaged for ``train_return`` (in float64)."""
 
     def __post_init__(self) -> None:
         if min(self.num_envs, self.fragment_length, self.num_actors) < 1:
             raise ValueError(f"FragmentSpec: num_envs {self.num_envs}, fragment_length {self.fragment_length} and "
                              f"num_actors {self.num_actors} must be >= 1")
+        if not 0 < self.max_abs <= self.max_abs_return < np.inf:
+            raise ValueError(f"FragmentSpec: 0 < max_abs ({self.max_abs}) <= max_abs_return "
+                             f"({self.max_abs_return}) < inf is required")
+        # |delta_t| <= |r_t| + |V(s'_t)| + |V(s_t)| and |A_t| <= sum over the rest of the fragment of |delta|
+        if self.fragment_length * 3 * self.max_abs >= FLOAT32_MAX / 1e3:
+            raise ValueError(f"FragmentSpec: fragment_length {self.fragment_length} * 3 * max_abs {self.max_abs} "
+                             f"leaves GAE too close to float32's largest value {FLOAT32_MAX:.3g}")
 
     def expected_bytes(self) -> int:
         """Bytes of one admissible fragment's arrays (the episode arrays at one episode per env step at most)."""
@@ -90,8 +112,16 @@ def check_fragment(f: Fragment, spec: FragmentSpec, learner_version: int, last_s
         raise RejectedFragment("bad_action", f"discrete actions outside 0..{spec.num_actions - 1}")
     for name in ("obs", "next_obs", "rewards", "log_probs", "values", "episode_returns") + (
             () if discrete else ("actions",)):
-        if not np.isfinite(getattr(f, name)).all():
+        x = getattr(f, name)
+        if not x.size:
+            continue
+        hi, lo = float(x.max()), float(x.min())        # NaN when any element is NaN
+        if not (np.isfinite(hi) and np.isfinite(lo)):
             raise RejectedFragment("not_finite", f"field '{name}' holds NaN or inf")
+        top = max(hi, -lo)
+        bound = spec.max_abs_return if name == "episode_returns" else spec.max_abs
+        if top > bound:
+            raise RejectedFragment("out_of_range", f"field '{name}' holds a magnitude of {top:.3g}, above {bound:.3g}")
     if f.episode_lengths.size and (f.episode_lengths.min() < 1 or f.episode_lengths.size > f.num_steps):
         raise RejectedFragment("bad_episodes", f"{f.episode_lengths.size} episode lengths, smallest "
                                                f"{f.episode_lengths.min()}")

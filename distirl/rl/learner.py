@@ -23,6 +23,7 @@ from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.rl.gae import gae
 from distirl.rl.ppo import PPO, PPOConfig
 from distirl.rl.reinforce import REINFORCE, ReinforceConfig
+from distirl.rl.rollback import StatePart, UpdateGuard
 from distirl.rl.trpo import TRPO, TRPOConfig
 from distirl.types import Batch, Fragment
 
@@ -246,6 +247,12 @@ class Learner:
         self.episode_returns: deque[float] = deque(maxlen=100)
         self.episodes = 0
         self.collective: Collective = Solo()
+        parts: dict[str, StatePart] = {
+            "policy": (self.policy.get_weights, self.policy.set_weights),     # networks and obs statistics
+            "optimizer": (self.algorithm.optimizer.state_dict, self.algorithm.optimizer.load_state_dict)}
+        if self.reward_learner is not None:
+            parts["reward_learner"] = (self.reward_learner.state, self.reward_learner.load_state)
+        self.guard = UpdateGuard(parts, checked=("policy",))
 
     def add(self, fragment: Fragment) -> bool:
         """Admit a fragment unless it is older than ``max_policy_lag`` versions; True when admitted."""
@@ -279,8 +286,32 @@ class Learner:
         return self.pending_steps >= self.config.train_batch_size
 
     def update(self) -> dict[str, float]:
-        """One policy update on the pending fragments; bumps the policy version."""
+        """One policy update on the pending fragments; bumps the policy version. An update whose losses or
+        resulting weights are not finite is rolled back (:class:`~distirl.rl.rollback.UpdateGuard`: policy, critic,
+        optimiser, observation statistics and reward learner as before it) and counted in ``nonfinite_updates``;
+        its fragments are dropped and the version still moves on (to the same weights), so the drivers' credit and
+        broadcast rules go on as after any update."""
         fragments, self.pending, self.pending_steps = self.pending, [], 0
+        losses: dict[str, float] = {}
+        extra: dict[str, float] = {}            # stay empty when the update raised and was rolled back
+        with self.guard.update("policy update") as step:
+            losses, extra = self._update_on(fragments)
+            step.losses = losses
+        metrics = losses | extra
+        if not step.rolled_back:
+            self.trained_steps += sum(f.num_steps for f in fragments)
+        self.version += 1
+        lags = [self.version - 1 - f.policy_version for f in fragments]
+        metrics.update(policy_version=self.version, batch_steps=sum(f.num_steps for f in fragments),
+                       mean_policy_lag=float(np.mean(lags)), env_steps=self.env_steps,
+                       dropped_stale=self.dropped_stale, episodes=self.episodes, nonfinite_updates=self.guard.count)
+        if self.episode_returns:
+            metrics["train_return"] = float(np.mean(self.episode_returns))
+        return metrics
+
+    def _update_on(self, fragments: list[Fragment]) -> tuple[dict[str, float], dict[str, float]]:
+        """Reward learner step, observation statistics and the policy step on ``fragments``: the algorithm's metrics
+        (its losses, which must be finite) and the reward learner's."""
         flat, sampled = self._policy_transitions(fragments) if self.reward_learner is not None else (None, None)
         reward_metrics = self.train_reward_learner(flat, sampled) if flat is not None else {}
         for f in fragments:
@@ -290,20 +321,13 @@ class Learner:
             terminal_value = float(self.reward_learner.terminal_value(self.gamma))
             reward_metrics["absorbing_value"] = terminal_value
         rewards = self.relabel(fragments, flat) if flat is not None else None
+        if rewards is not None:
+            reward_metrics["irl_reward_mean"] = float(np.mean(np.concatenate([r.reshape(-1) for r in rewards])))
+        # GAE runs in float64 and is cast to float32: |A_t| <= T * (max |r| + 2 max |V|) over a fragment of T
+        # steps, which admission keeps far below float32's 3.4e38 (FragmentSpec.max_abs)
         batch = fragments_to_batch(fragments, self.policy, self.gamma, self.lam, rewards, terminal_value,
                                    self.collective)
-        metrics = self.algorithm.update(batch)
-        metrics.update(reward_metrics)
-        if rewards is not None:
-            metrics["irl_reward_mean"] = float(np.mean(np.concatenate([r.reshape(-1) for r in rewards])))
-        self.version += 1
-        self.trained_steps += len(batch)
-        lags = [self.version - 1 - f.policy_version for f in fragments]
-        metrics.update(policy_version=self.version, batch_steps=len(batch), mean_policy_lag=float(np.mean(lags)),
-                       env_steps=self.env_steps, dropped_stale=self.dropped_stale, episodes=self.episodes)
-        if self.episode_returns:
-            metrics["train_return"] = float(np.mean(self.episode_returns))
-        return metrics
+        return self.algorithm.update(batch), reward_metrics
 
     def _clip(self, actions: np.ndarray) -> np.ndarray:
         """Actions as the env received them (clipped to the Box bounds), the form demonstrations store."""
@@ -366,6 +390,7 @@ class Learner:
         ckpt = {"weights": self.weights(), "optimizer": self.algorithm.optimizer.state_dict(),
                 "version": self.version, "env_steps": self.env_steps, "trained_steps": self.trained_steps,
                 "episodes": self.episodes, "dropped_stale": self.dropped_stale,
+                "nonfinite_updates": self.guard.count,
                 "architecture": {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}}
         rng = getattr(self.algorithm, "rng", None)
         if rng is not None:
@@ -389,6 +414,7 @@ class Learner:
         self.algorithm.optimizer.load_state_dict(ckpt["optimizer"])
         for key in ("version", "env_steps", "trained_steps", "episodes", "dropped_stale"):
             setattr(self, key, int(ckpt[key]))
+        self.guard.count = int(ckpt.get("nonfinite_updates", 0))       # older checkpoints lack it
         if "algorithm_rng" in ckpt and getattr(self.algorithm, "rng", None) is not None:
             self.algorithm.rng.bit_generator.state = ckpt["algorithm_rng"]
         if self.reward_learner is not None and "reward_learner" in ckpt:

@@ -19,6 +19,7 @@ from distirl.nets.squashed import DeterministicActor, PolicyKind, SquashedGaussi
 from distirl.rl.learner import EvalConfig, Learner, LearnerConfig, RewardLearner, evaluate_policy, reward_transitions
 from distirl.rl.offpolicy_config import OffPolicyConfig, halved_lr
 from distirl.rl.replay import FIELDS, ReplayBuffer
+from distirl.rl.rollback import StatePart, UpdateGuard, tree_finite
 from distirl.rl.sac import SAC, SACConfig
 from distirl.rl.td3 import TD3, TD3Config
 from distirl.types import Fragment
@@ -80,6 +81,13 @@ class OffPolicyLearner:
         self._lags: list[int] = []
         self.episode_returns: deque[float] = deque(maxlen=100)
         self.episodes = 0
+        parts: dict[str, StatePart] = {
+            "actor": (self.policy.get_weights, self.policy.set_weights),
+            # critics, targets, optimisers, temperature, noise generator: the algorithm's checkpoint section
+            "algorithm": (self.algorithm.state, self.algorithm.load_state)}
+        if self.reward_learner is not None:
+            parts["reward_learner"] = (self.reward_learner.state, self.reward_learner.load_state)
+        self.guard = UpdateGuard(parts, checked=("actor", "algorithm"))
 
     def add(self, fragment: Fragment) -> bool:
         """Store every transition of ``fragment`` in the replay buffer; always True."""
@@ -125,28 +133,39 @@ class OffPolicyLearner:
         return self.reward_learner.update_augmented(batch)
 
     def update(self) -> dict[str, float]:
-        """The gradient steps the new steps paid for; bumps the policy version."""
+        """The gradient steps the new steps paid for; bumps the policy version. The state is snapshot once per call
+        (:class:`~distirl.rl.rollback.UpdateGuard`); the gradient steps stop at the first with a non-finite loss, and
+        then, or when the resulting state is not finite, the whole call is rolled back (actor, critics, targets,
+        optimisers, temperature, reward learner) and counted in ``nonfinite_updates``; its gradient steps are lost."""
         n = int(self._owed)
         self._owed -= n
-        reward_metrics = self.train_reward_learner() if self.reward_learner is not None else {}
         sums: dict[str, float] = {}
         counts: dict[str, int] = {}
+        reward_metrics: dict[str, float] = {}
         c = self.offpolicy
-        for i in range(n):
-            for group in self.algorithm.actor_opt.param_groups:
-                group["lr"] = halved_lr(c.lr, self.gradient_steps + i, c.actor_lr_halving)
-            for k, v in self.algorithm.update(self.minibatch()).items():
-                sums[k], counts[k] = sums.get(k, 0.0) + v, counts.get(k, 0) + 1
+        with self.guard.update(f"{self.config.algorithm} update") as step:
+            reward_metrics = self.train_reward_learner() if self.reward_learner is not None else {}
+            for i in range(n):
+                for group in self.algorithm.actor_opt.param_groups:
+                    group["lr"] = halved_lr(c.lr, self.gradient_steps + i, c.actor_lr_halving)
+                losses = self.algorithm.update(self.minibatch())
+                for k, v in losses.items():
+                    sums[k], counts[k] = sums.get(k, 0.0) + v, counts.get(k, 0) + 1
+                if not tree_finite(losses):     # a float per loss: checking each step costs nothing
+                    step.losses = losses
+                    break
         metrics = {k: v / counts[k] for k, v in sums.items()} | reward_metrics  # TD3's actor reports every d steps
-        self.gradient_steps += n
+        if not step.rolled_back:
+            self.gradient_steps += n
+            self.trained_steps += self.pending_steps
         metrics["actor_lr"] = self.algorithm.actor_opt.param_groups[0]["lr"]
-        self.trained_steps += self.pending_steps
         self.version += 1
         learning = max(1, self.env_steps - self.offpolicy.learning_starts)
         metrics.update(policy_version=self.version, batch_steps=self.pending_steps, gradient_steps=self.gradient_steps,
                        updates_per_env_step=self.gradient_steps / learning if self.gradient_steps else 0.0,
                        replay_size=len(self.buffer), mean_policy_lag=float(np.mean(self._lags)) if self._lags else 0.0,
-                       env_steps=self.env_steps, dropped_stale=0, episodes=self.episodes)
+                       env_steps=self.env_steps, dropped_stale=0, episodes=self.episodes,
+                       nonfinite_updates=self.guard.count)
         if self.episode_returns:
             metrics["train_return"] = float(np.mean(self.episode_returns))
         self.pending_steps, self._lags = 0, []
@@ -169,6 +188,7 @@ class OffPolicyLearner:
             "weights": self.weights(), self.config.algorithm: self.algorithm.state(), "version": self.version,
             "env_steps": self.env_steps, "trained_steps": self.trained_steps, "episodes": self.episodes,
             "gradient_steps": self.gradient_steps, "dropped_stale": 0, "owed": self._owed,
+            "nonfinite_updates": self.guard.count,
             "rng": self.rng.bit_generator.state,
             "architecture": {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}}
         if self.offpolicy.checkpoint_buffer:
@@ -196,6 +216,7 @@ class OffPolicyLearner:
         for key in ("version", "env_steps", "trained_steps", "episodes", "gradient_steps"):
             setattr(self, key, int(ckpt[key]))
         self._owed = float(ckpt["owed"])
+        self.guard.count = int(ckpt.get("nonfinite_updates", 0))       # older checkpoints lack it
         self.rng.bit_generator.state = ckpt["rng"]
         if "replay" in ckpt:
             self.buffer.load_state(ckpt["replay"])
