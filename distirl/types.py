@@ -6,6 +6,8 @@ and a mismatch names the field and both sizes.
 """
 from __future__ import annotations
 
+import logging
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -15,6 +17,28 @@ FRAGMENT_ARRAYS = (
     "obs", "next_obs", "actions", "rewards", "terminated", "truncated",
     "log_probs", "values", "episode_returns", "episode_lengths",
 )
+
+
+class Rejection(ValueError):
+    """Input from outside that is refused; ``reason`` is a short label the refusal is counted under."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+class RejectionCounter(Counter):
+    """Rejections counted by reason; the first of each reason is logged (as ``rejected <what> (...)``)."""
+
+    def __init__(self, what: str, logger: logging.Logger) -> None:
+        super().__init__()
+        self.what, self.logger = what, logger
+
+    def note(self, exc: Rejection) -> None:
+        """Count ``exc`` under its reason."""
+        if self[exc.reason] == 0:
+            self.logger.warning("rejected %s (%s); further ones are only counted", self.what, exc)
+        self[exc.reason] += 1
 
 
 def _check(name: str, arr: np.ndarray, shape: tuple[int | None, ...], dtype: type | None = None) -> None:

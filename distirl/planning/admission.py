@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import logging
 import math
-from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from distirl.planning.loop import Episode
+from distirl.types import Rejection, RejectionCounter
 
 log = logging.getLogger(__name__)
 _F32_MAX = float(np.finfo(np.float32).max)
@@ -33,12 +33,8 @@ class ReceivedEpisode:
     episode: Episode
 
 
-class RejectedEpisode(ValueError):
-    """An episode that is well-formed but not admissible; ``reason`` is a short countable label."""
-
-    def __init__(self, reason: str, detail: str) -> None:
-        super().__init__(f"{reason}: {detail}")
-        self.reason = reason
+class RejectedEpisode(Rejection):
+    """An episode that is well-formed but not admissible."""
 
 
 @dataclass(frozen=True)
@@ -152,7 +148,7 @@ class EpisodeGate:
         self.spec = spec
         self.last_seq: dict[int, int] = {}
         self.owed: dict[int, set[int]] = {i: set() for i in range(spec.num_workers)}
-        self.rejected: Counter[str] = Counter()
+        self.rejected = RejectionCounter("an episode", log)
         self.admitted = 0
 
     def assign(self, worker: int, seeds: list[int]) -> None:
@@ -166,9 +162,7 @@ class EpisodeGate:
             check_episode(r, self.spec, driver_version, self.last_seq.get(r.actor_id), sender,
                           self.owed.get(r.actor_id, frozenset()))
         except RejectedEpisode as exc:
-            if self.rejected[exc.reason] == 0:
-                log.warning("rejected an episode (%s); further ones are only counted", exc)
-            self.rejected[exc.reason] += 1
+            self.rejected.note(exc)
             return False
         self.last_seq[r.actor_id] = r.seq
         self.owed[r.actor_id].discard(r.episode.seed)

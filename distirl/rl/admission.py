@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from distirl.types import Fragment
+from distirl.types import Fragment, Rejection, RejectionCounter
 
 log = logging.getLogger(__name__)
 
@@ -28,12 +27,8 @@ SEQ_STRIDE = 1 << 32
 fragments stay above anything its earlier incarnation sent."""
 
 
-class RejectedFragment(ValueError):
-    """A fragment that is well-formed but not admissible; ``reason`` is a short countable label."""
-
-    def __init__(self, reason: str, detail: str) -> None:
-        super().__init__(f"{reason}: {detail}")
-        self.reason = reason
+class RejectedFragment(Rejection):
+    """A fragment that is well-formed but not admissible."""
 
 
 @dataclass(frozen=True)
@@ -135,7 +130,7 @@ class AdmissionGate:
         self.spec = spec
         self.last_seq: dict[int, int] = {}
         self.last_seen: dict[int, float] = {}
-        self.rejected: Counter[str] = Counter()
+        self.rejected = RejectionCounter("a fragment", log)
         self.admitted = 0
 
     def admit(self, fragment: Fragment, learner_version: int, sender: int | None = None) -> bool:
@@ -144,9 +139,7 @@ class AdmissionGate:
         try:
             check_fragment(fragment, self.spec, learner_version, self.last_seq.get(fragment.actor_id), sender)
         except RejectedFragment as exc:
-            if self.rejected[exc.reason] == 0:
-                log.warning("rejected a fragment (%s); further ones are only counted", exc)
-            self.rejected[exc.reason] += 1
+            self.rejected.note(exc)
             return False
         self.last_seq[fragment.actor_id] = fragment.seq
         self.last_seen[fragment.actor_id] = time.monotonic()

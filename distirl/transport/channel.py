@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -34,7 +33,7 @@ from distirl.transport.wire import (
     pack,
     unpack,
 )
-from distirl.types import Fragment
+from distirl.types import Fragment, RejectionCounter
 
 log = logging.getLogger(__name__)
 
@@ -163,7 +162,7 @@ class FrameDecoder:
                  parse: Callable[[Message], Any] = message_fragment) -> None:
         self._max_bytes = max_message_bytes
         self._parse = parse
-        self.rejected: Counter[str] = Counter()
+        self.rejected = RejectionCounter("a malformed message", log)
         self.received = 0
 
     def accept(self, frames: list) -> Any | None:
@@ -171,16 +170,11 @@ class FrameDecoder:
         try:
             item = self._parse(decode(frames, max_bytes=self._max_bytes))
         except WireError as exc:
-            self.reject(exc)
+            self.rejected.note(exc)
             return None
         self.received += 1
         return item
 
-    def reject(self, exc: WireError) -> None:
-        """Count a rejected message by its reason (logging the first of each reason)."""
-        if self.rejected[exc.reason] == 0:
-            log.warning("rejected a malformed message (%s); further ones are only counted", exc)
-        self.rejected[exc.reason] += 1
 
     @property
     def num_rejected(self) -> int:
@@ -254,7 +248,7 @@ class TrajectoryReceiver:
                 frames.clear()
         self.bytes_received += size
         if error is not None:
-            self.decoder.reject(error)
+            self.decoder.rejected.note(error)
             return None
         return frames
 

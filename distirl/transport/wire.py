@@ -19,6 +19,8 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from distirl.types import Rejection
+
 SCHEMA_VERSION = 1
 KINDS = ("fragment", "episode", "heartbeat")
 ALLOWED_DTYPES = ("bool", "int8", "uint8", "int16", "int32", "int64", "float16", "float32", "float64")
@@ -29,12 +31,8 @@ DEFAULT_MAX_BYTES = 256 * 1024 * 1024
 _HEADER_KEYS = {"v", "kind", "actor_id", "seq", "policy_version", "arrays", "meta"}
 
 
-class WireError(ValueError):
-    """A message that does not follow the wire format; ``reason`` is a short countable label."""
-
-    def __init__(self, reason: str, detail: str) -> None:
-        super().__init__(f"{reason}: {detail}")
-        self.reason = reason
+class WireError(Rejection):
+    """A message that does not follow the wire format."""
 
 
 @dataclass(frozen=True)
