@@ -18,7 +18,7 @@ policy:
   hidden: [256, 256]
   activation: relu
 sac:
-  lr: 0.0003
+  lr: 0.001
   batch_size: 256
   learning_starts: 10000
   actor_lr_halving: 100000
