@@ -2,11 +2,25 @@
 
 Every component owns a small frozen dataclass; a job's config is a tree of them. Loading is strict:
 an unknown key, a wrong type or a value outside its allowed set raises :class:`ConfigError`, which
-names the dotted key, the file and the allowed keys or values.
+names the dotted key, where it came from (the file, or ``--set KEY=VALUE`` for an override) and the
+allowed keys or values.
+
+Floats must be finite: NaN, +inf and -inf (``.nan``, ``.inf``, and strings such as ``nan`` or ``1e400``
+that ``float()`` reads) are refused for every ``float`` field, except that a field accepts the one
+non-finite value it declares as its own default. That is the opt-in: ``target_return: float =
+float("inf")`` (:class:`~distirl.rl.learner.EvalConfig`, "never stop early", the only such field) accepts
+``.inf`` and nothing else non-finite, so that every ``config.yaml`` a run folder writes loads back. NaN is
+never accepted (it is no default's value: NaN != NaN).
+
+YAML is read with :class:`StrictLoader`: PyYAML's safe loader (no ``!!python`` tags) that also refuses a
+key given twice in one mapping (at any level, with its dotted key and line), where PyYAML would keep the
+last silently. Config files, sweep files (through :func:`load_yaml`) and ``--set`` values all use it.
+``--set a.b=v`` writes one key; ``--set a={b: v}`` merges the mapping into section ``a`` the same way.
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Mapping
@@ -23,6 +37,12 @@ DEFAULT_CONFIG = REPO_ROOT / "configs" / "default.yaml"
 
 T = TypeVar("T")
 
+SEED_LIMIT = 2**31
+"""``run.seed`` must be below this: the seeds derived from it (``seed + 1000 * (i + 1)`` for rollout worker i,
+plus the env copy, a restart's 7919, ``eval.seed_offset`` and the episode index) then stay below 2**32, a 32-bit
+seed that every seeding API takes (numpy's legacy ``seed`` the narrowest; torch stops at 2**64), for any sum of
+such offsets below 2**31. Negative seeds fail in numpy and gymnasium."""
+
 
 class ConfigError(ValueError):
     """A configuration problem; the message names the key and the file."""
@@ -35,7 +55,8 @@ class RunConfig:
     name: str = ""
     """Run folder name under ``out``; empty means ``<job>-<timestamp>``."""
     seed: int = 0
-    """Base seed; rollout worker i uses ``seed + 1000 * i``."""
+    """Base seed, ``0 <= seed < 2**31`` (:data:`SEED_LIMIT`, which leaves room for the seeds derived from it);
+    rollout worker i uses ``seed + 1000 * (i + 1)``."""
     total_env_steps: int = 100_000
     """Environment-step budget (episodes for tabular jobs are derived by the job itself)."""
     out: str = "runs"
@@ -44,9 +65,14 @@ class RunConfig:
     checkpoint_every: int = 10
     """Write a checkpoint every this many learner updates (and always on exit)."""
     max_wall_s: float = 0.0
-    """Stop after this many seconds of wall time; 0 means no limit."""
+    """Stop after this many seconds of wall time (finite, >= 0); 0 means no limit."""
 
     def __post_init__(self) -> None:
+        if not 0 <= self.seed < SEED_LIMIT:
+            raise ConfigError(f"run.seed must be an integer with 0 <= seed < 2**31 ({SEED_LIMIT}), so that the "
+                              f"seeds derived from it (seed + 1000 * (worker + 1), ...) stay valid; got {self.seed}")
+        if not 0 <= self.max_wall_s < math.inf:
+            raise ConfigError(f"run.max_wall_s must be a finite number >= 0 (0: no limit), got {self.max_wall_s}")
         if self.total_env_steps < 0:
             raise ConfigError(f"run.total_env_steps must be >= 0, got {self.total_env_steps}")
         if self.checkpoint_every < 1:
@@ -57,12 +83,13 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
 
-def _convert(value: Any, tp: Any, key: str, source: str) -> Any:
-    """Check and convert one YAML value to the annotated type ``tp``."""
+def _convert(value: Any, tp: Any, key: str, source: str, nonfinite: frozenset[float] = frozenset()) -> Any:
+    """Check and convert one YAML value to the annotated type ``tp``; a float must be finite or in ``nonfinite``
+    (the field's own non-finite default, see the module docstring)."""
     origin = get_origin(tp)
     where = f"key '{key}' in {source}"
     if tp is Any:
-        return value
+        return _deep_copy(value)
     if origin is Literal:
         allowed = get_args(tp)
         if value not in allowed:
@@ -77,7 +104,7 @@ def _convert(value: Any, tp: Any, key: str, source: str) -> Any:
             if arg is type(None):
                 continue
             try:
-                return _convert(value, arg, key, source)
+                return _convert(value, arg, key, source, nonfinite)
             except ConfigError as exc:
                 errors.append(str(exc))
         raise ConfigError(f"{where}: {value!r} matches none of {[_type_name(a) for a in args]}")
@@ -100,7 +127,7 @@ def _convert(value: Any, tp: Any, key: str, source: str) -> Any:
     if origin is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
-        return dict(value)
+        return _deep_copy(dict(value))
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where}: expected true or false, got {value!r}")
@@ -112,14 +139,22 @@ def _convert(value: Any, tp: Any, key: str, source: str) -> Any:
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
         return value
     if tp is float:
+        number = value
         if isinstance(value, str):  # PyYAML reads 1e-3 (no dot) as a string
             try:
-                return float(value)
+                number = float(value)
             except ValueError:
                 pass
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if isinstance(number, bool) or not isinstance(number, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
-        return float(value)
+        try:
+            number = float(number)
+        except OverflowError:                       # an int with hundreds of digits
+            number = math.inf
+        if not math.isfinite(number) and number not in nonfinite:
+            also = f" (or {', '.join(map(str, sorted(nonfinite)))})" if nonfinite else ""
+            raise ConfigError(f"{where}: expected a finite number{also}, got {value!r}")
+        return number
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
@@ -127,25 +162,38 @@ def _convert(value: Any, tp: Any, key: str, source: str) -> Any:
     raise ConfigError(f"{where}: unsupported annotation {tp!r}")
 
 
+def _nonfinite_default(f: dataclasses.Field[Any]) -> frozenset[float]:
+    """The non-finite value field ``f`` may take: its own default when that is +-inf, else none."""
+    d = f.default
+    return frozenset({d}) if isinstance(d, float) and math.isinf(d) else frozenset()
+
+
 def build(cls: type[T], data: Mapping[str, Any], *, source: str = "<dict>", prefix: str = "") -> T:
-    """Build dataclass ``cls`` from a mapping, rejecting unknown keys and wrong types."""
+    """Build dataclass ``cls`` from a mapping, rejecting unknown keys and wrong types. Keys that
+    :func:`apply_overrides` wrote are blamed on their ``--set`` override instead of ``source``."""
     hints = get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls) if f.init]
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    names = list(fields)
+    origins: dict[str, str] = getattr(data, "origins", {})
     unknown = [k for k in data if k not in names]
     if unknown:
         key = f"{prefix}.{unknown[0]}" if prefix else str(unknown[0])
-        raise ConfigError(f"unknown key '{key}' in {source}; allowed keys here: {sorted(names)}")
+        raise ConfigError(f"unknown key '{key}' in {origins.get(unknown[0], source)}; "
+                          f"allowed keys here: {sorted(names)}")
     kwargs = {}
     for name in names:
         if name in data:
             key = f"{prefix}.{name}" if prefix else name
-            kwargs[name] = _convert(data[name], hints[name], key, source)
+            kwargs[name] = _convert(data[name], hints[name], key, origins.get(name, source),
+                                    _nonfinite_default(fields[name]))
+    sets = sorted({origins[name] for name in data if name in origins} - {source})
+    where = f"{source}, with {', '.join(sets)}" if sets else source
     try:
         obj = cls(**kwargs)
     except ConfigError as exc:
-        raise ConfigError(f"{exc} (in {source})") from None
+        raise ConfigError(f"{exc} (in {where})") from None
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"invalid '{prefix or cls.__name__}' in {source}: {exc}") from None
+        raise ConfigError(f"invalid '{prefix or cls.__name__}' in {where}: {exc}") from None
     check_unused_sections(obj, source=source, prefix=prefix)
     return obj
 
@@ -184,6 +232,49 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
+class StrictLoader(yaml.SafeLoader):
+    """:class:`yaml.SafeLoader` (no ``!!python`` tags) that raises :class:`DuplicateKeyError` for a key given twice
+    in one mapping, at any level (``<<`` merge keys may still be overridden)."""
+
+    def __init__(self, stream: Any) -> None:
+        super().__init__(stream)
+        self._path: list[str] = []             # the dotted key of the node being composed
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        # index: the key node for a mapping's value, the position for a sequence's item, None for a key or the root
+        self._path.append(f".{index.value}" if isinstance(index, yaml.ScalarNode)
+                          else f"[{index}]" if isinstance(index, int) else "")
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._path.pop()
+
+    def compose_mapping_node(self, anchor: Any) -> Any:
+        node = super().compose_mapping_node(anchor)
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node)
+            line = key_node.start_mark.line + 1
+            if key in seen:
+                raise DuplicateKeyError("".join(self._path + [f".{key}"]).lstrip("."), line, seen[key])
+            seen[key] = line
+        return node
+
+
+class DuplicateKeyError(yaml.YAMLError):
+    """A key given twice in one YAML mapping."""
+
+    def __init__(self, key: str, line: int, first: int) -> None:
+        super().__init__(f"duplicate key '{key}' on line {line} (first given on line {first})")
+        self.key, self.line, self.first = key, line, first
+
+
+def _parse_yaml(text: str) -> Any:
+    return yaml.load(text, Loader=StrictLoader)     # a SafeLoader: no python tags
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Split ``a.b.c=value`` into its key path and YAML-parsed value."""
     if "=" not in text:
@@ -191,21 +282,58 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     key, raw = text.split("=", 1)
     if not key:
         raise ConfigError(f"--set expects KEY=VALUE, got {text!r}")
-    return key.split("."), yaml.safe_load(raw) if raw != "" else ""
+    path = key.split(".")
+    if "" in path:
+        raise ConfigError(f"--set {text}: key {key!r} has an empty component (expected a.b.c)")
+    try:
+        value = _parse_yaml(raw) if raw != "" else ""
+    except DuplicateKeyError as exc:
+        raise ConfigError(f"--set {text}: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"--set {text}: the value is not valid YAML (safe tags only): {exc}") from None
+    return path, value
+
+
+class _Overridden(dict[str, Any]):
+    """A section :func:`apply_overrides` wrote into: ``origins`` maps each key it set to ``--set KEY=VALUE``,
+    which :func:`build` names in errors instead of the file."""
+
+    def __init__(self, *args: Any) -> None:
+        super().__init__(*args)
+        self.origins: dict[str, str] = dict(getattr(args[0], "origins", {})) if args else {}
+
+
+def _write(node: _Overridden, key: str, value: Any, origin: str) -> None:
+    """``node[key] = value``, except that a mapping merges into a section already there, key by key."""
+    old = node.get(key)
+    if isinstance(value, dict) and isinstance(old, dict):
+        child = node[key] = _Overridden(old)
+        for k, v in value.items():
+            _write(child, k, v, origin)
+        return
+    node[key] = value
+    node.origins[key] = origin
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Return a copy of ``data`` with each ``a.b=v`` override written in."""
-    out = _deep_copy(data)
+    """Return a copy of ``data`` with each ``a.b=v`` override written in; ``a={b: v}`` merges into section
+    ``a`` as ``a.b=v`` would (it does not replace the section)."""
+    out = _Overridden(_deep_copy(data))
     for text in overrides:
         path, value = parse_override(text)
+        origin = f"--set {text}"
         node = out
         for part in path[:-1]:
-            child = node.setdefault(part, {})
+            child = node.get(part)
+            if child is None and part not in node:
+                node.origins[part] = origin        # a section only this override names
+                child = {}
             if not isinstance(child, dict):
                 raise ConfigError(f"--set {text}: '{part}' is a value, not a section")
+            if not isinstance(child, _Overridden):
+                child = node[part] = _Overridden(child)
             node = child
-        node[path[-1]] = value
+        _write(node, path[-1], value, origin)
     return out
 
 
@@ -218,22 +346,37 @@ def _deep_copy(data: Any) -> Any:
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping, with an error naming the file when it is missing or not a mapping."""
+    """Read a YAML mapping (with :class:`StrictLoader`), with an error naming the file when it is missing,
+    unreadable, not UTF-8 text, not valid YAML, gives a key twice or is not a mapping (an empty file is ``{}``)."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"config file not found: {p}")
     try:
-        data = yaml.safe_load(p.read_text()) or {}
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not a text (UTF-8) file: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read it: {exc}") from None
+    try:
+        data = _parse_yaml(text)
+    except DuplicateKeyError as exc:
+        raise ConfigError(f"{p}: {exc}; give each key once") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    if data is None:
+        return {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{p}: the top level must be a mapping of sections")
+        raise ConfigError(f"{p}: the top level must be a mapping of sections (job: ..., run: ...), "
+                          f"got {type(data).__name__} {data!r:.60}")
     return data
 
 
 __all__ = [
+    "SEED_LIMIT",
     "ConfigError",
+    "DuplicateKeyError",
     "RunConfig",
+    "StrictLoader",
     "apply_overrides",
     "build",
     "check_unused_sections",

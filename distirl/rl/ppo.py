@@ -39,7 +39,8 @@ class PPOConfig:
     minibatch_size: int = 64
     """Transitions per gradient step."""
     max_grad_norm: float = 0.5
-    """Global gradient-norm clip."""
+    """Global gradient-norm clip, a finite number > 0: every minibatch step clips (there is no "off" value; 0 would
+    zero the gradients and a negative one flip them). A large value such as 1e9 leaves gradients as they are."""
     normalize_advantages: bool = True
     """Standardise advantages per minibatch."""
     target_kl: float = 0.0
@@ -57,8 +58,11 @@ class PPOConfig:
             raise ValueError(f"ppo.gamma must be in (0, 1] and ppo.lam in [0, 1], got {self.gamma}, {self.lam}")
         if self.epochs < 1 or self.minibatch_size < 1:
             raise ValueError("ppo.epochs and ppo.minibatch_size must be >= 1")
-        if self.clip <= 0 or self.lr <= 0:
-            raise ValueError("ppo.clip and ppo.lr must be > 0")
+        if not (self.clip > 0 and self.lr > 0):      # written so that NaN fails too
+            raise ValueError(f"ppo.clip and ppo.lr must be > 0, got {self.clip}, {self.lr}")
+        if not 0 < self.max_grad_norm < float("inf"):
+            raise ValueError(f"ppo.max_grad_norm must be a finite number > 0 (PPO always clips the gradient norm), "
+                             f"got {self.max_grad_norm}")
 
 
 def clipped_surrogate_loss(log_probs: torch.Tensor, old_log_probs: torch.Tensor, advantages: torch.Tensor,
