@@ -96,7 +96,8 @@ class CurveServer:
         sock.curve_publickey = server_public
         sock.curve_server = True
         monitor = sock.get_monitor_socket(zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
-                                          | zmq.EVENT_HANDSHAKE_FAILED_AUTH)
+                                          | zmq.EVENT_HANDSHAKE_FAILED_AUTH | zmq.EVENT_MONITOR_STOPPED)
+        self._sock = sock
         self._lock = threading.Lock()
         self._refused = 0
         self._stop = threading.Event()
@@ -113,6 +114,8 @@ class CurveServer:
                 if not monitor.poll(self.POLL_MS):
                     continue
                 event = parse_monitor_message(monitor.recv_multipart())
+                if event["event"] == zmq.EVENT_MONITOR_STOPPED:     # close() ended the monitoring
+                    break
                 if event["event"] in HANDSHAKE_FAILURES:
                     with self._lock:
                         self._refused += 1
@@ -133,6 +136,7 @@ class CurveServer:
     def close(self) -> None:
         """Stop the ZAP handler and the refusal counter."""
         self._stop.set()
+        self._sock.disable_monitor()          # wakes the counter at once with EVENT_MONITOR_STOPPED
         self._counter.join(timeout=5 * self.POLL_MS / 1000)
         self.auth.stop()
 
