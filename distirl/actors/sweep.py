@@ -7,9 +7,14 @@ the job through the same code path as ``launch.py`` (``distirl.jobs.training.run
 ``<out>/<name>/trials/<trial id>/``, inside a placement group with one bundle for its driver and one per actor
 the job starts (learner, rollout workers, planners), so trials run as many at once as the cluster fits; the sweep
 writes ``trials.csv``, ``heatmap.png``, ``best.json`` (and ``scaling.png`` for a ``scaling`` key) beside them.
+
+The sweep file is checked before Ray starts and before anything is written, each error a ConfigError naming the file
+and the key: every distribution's arguments, the base config with the ``fixed`` keys, ``--set`` and each swept value,
+and the ``metric`` against what the base config's job reports (:data:`REPORTED_KEYS`).
 """
 from __future__ import annotations
 
+import fnmatch
 import functools
 import itertools
 import json
@@ -38,6 +43,63 @@ MAX_FIT_CHECKS = 512
 
 DISTRIBUTIONS = {"uniform": 2, "loguniform": 2, "quniform": 3, "randint": 2, "randn": 2, "choice": None}
 BASIC_SEARCHERS = ("variant_generator", "random")
+
+# What each job reports: the numbers of its summary.json that a trial passes to Tune (run_trial), so the keys a
+# sweep's ``metric`` may name. Jobs declare no such list of their own; this table follows the dicts their ``run``
+# returns (distirl/jobs/*.py, the RL driver loop's ``_summary``) and RunFolder.write_summary's contract keys. A key
+# may hold ``*`` (fnmatch) for the keys a job names after its config: a planner, a rejection reason. A job listed
+# here reports a key in some configuration; a trial whose summary holds None there (a target it did not reach)
+# counts as failed.
+_ALWAYS = ("wall_s", "restarts", "dropped_messages")                   # numbers of runs.CONTRACT_KEYS in every job
+_STEPS = ("env_steps", "env_steps_per_s")
+_RL = (*_ALWAYS, *_STEPS, "eval_return", "best_eval_return", "best_eval_env_steps", "best_eval_policy_version",
+       "train_wall_s", "learner_restarts", "dropped_stale", "nonfinite_updates", "policy_version", "updates",
+       "credit_grants", "num_workers", "rejected_*", "refused_*")
+_IMITATION = (*_RL, "expert_return", "random_return", "demo_trajectories", "demo_transitions", "expert_transitions",
+              "normalized_score", "best_normalized_score", "steps_to_0.9", "wall_s_to_0.9", "expert_acc", "policy_acc",
+              "kl", "beta", "disc_loss")
+_BC = (*_ALWAYS, *_STEPS, "eval_return", "bc_loss", "bc_nll", "bc_action_error", "expert_return", "random_return",
+       "fit_s", "normalized_score", "demo_trajectories")
+_EASY21 = (*_ALWAYS, *_STEPS, "eval_return", "expected_return", "win_rate", "optimal_win_rate",
+           "optimal_expected_return", "episodes", "dealer_stick")
+_EASY21_LEARNER = (*_EASY21, "episodes_to_target", "target_win_rate", "policy_agreement", "train_s", "episodes_per_s")
+_EASY21_DP = (*_EASY21, "iterations", "solve_s", "gap_to_optimum", "max_value_gap_to_reference", "gamma")
+_IRL = (*_ALWAYS, "evd", "evd_relative", "reward_correlation", "optimal_value", "n_demos", "learn_s", "n_states",
+        "n_features",
+        # env.kind: mountaincar
+        "true_return", "true_return_*", "eval_episodes", "expert_return", "model_s", "eval_s", "model_transitions")
+_GCL = (*_ALWAYS, *_STEPS, "evd", "evd_relative", "evd_ratio", "reward_correlation", "optimal_value", "maxent_evd",
+        "maxent_evd_ratio", "maxent_reward_correlation", "reward_correlation_with_maxent", "visitation_evd_ratio",
+        "n_demos", "learn_s", "maxent_learn_s", "n_states", "n_features", "gcl_log_z", "gcl_ess",
+        "gcl_discriminator_accuracy")
+_MPC = (*_ALWAYS, *_STEPS, "eval_return", "eval_return_mean", "eval_return_std", "eval_terminated", "eval_env_steps",
+        "planning_ms_per_step", "planning_ms_per_plan", "candidates_per_s", "evaluations_per_plan", "eval_wall_s",
+        "train_wall_s", "model_one_step_mse", "error_horizon", "train_transitions", "decisions_before_eval",
+        "planner_actors", "rollout_workers", "unexpected_episodes", "received_messages", "admitted_episodes",
+        "refused_handshakes", "rejected_*", "cartpole_held_upright_episodes")
+_SEARCH = (*_ALWAYS, *_STEPS, "problems", "blocks", "optimal_cost_median", "*_solved", "*_optimal", "*_cost_ratio",
+           "*_expanded", "*_ms", "*_trials", "atomic_*_goals", "atomic_*_iw*_optimal")
+REPORTED_KEYS: dict[str, tuple[str, ...]] = {
+    **dict.fromkeys(("ppo", "trpo", "reinforce", "sac", "td3"), _RL),
+    **dict.fromkeys(("gail", "vail", "airl", "dac", "gcl_continuous"), _IMITATION),
+    "bc": _BC,
+    **dict.fromkeys(("easy21_qlearning", "easy21_mc", "easy21_sarsa_lambda"), _EASY21_LEARNER),
+    **dict.fromkeys(("easy21_policy_iteration", "easy21_value_iteration"), _EASY21_DP),
+    **dict.fromkeys(("irl_linear", "irl_mmp", "irl_maxent", "irl_deep_maxent"), _IRL),
+    "irl_app": (*_IRL, "iterations", "rl_steps", "t", "feature_match_error"),
+    "gcl": _GCL,
+    "mpc": _MPC,
+    "search": _SEARCH,
+}
+"""Job name -> the summary keys (``*`` patterns allowed) whose numbers its trials report to Tune."""
+
+
+def reports(job: str, key: str) -> bool | None:
+    """Whether ``job`` reports the number ``key`` (a sweep metric); None for a job :data:`REPORTED_KEYS` lacks."""
+    keys = REPORTED_KEYS.get(job)
+    if keys is None:
+        return None
+    return any(fnmatch.fnmatchcase(key, k) if "*" in k else key == k for k in keys)
 
 
 @dataclass(frozen=True)
@@ -83,8 +145,10 @@ class SweepConfig:
             raise ConfigError(f"max_concurrent_trials must be >= 0, got {self.max_concurrent_trials}")
         if self.scaling and self.scaling not in self.params:
             raise ConfigError(f"scaling: expected a key of params {sorted(self.params)}, got {self.scaling!r}")
-        for key, spec in self.params.items():
-            _check_spec(key, spec)
+        object.__setattr__(self, "params", {key: _check_spec(key, spec) for key, spec in self.params.items()})
+        both = [k for k in self.fixed if k in self.params]
+        if both:
+            raise ConfigError(f"fixed.{both[0]}: the key is also swept in params; set it in one of them")
         bad = [k for k in self.heatmap if k not in self.params]
         if bad or len(self.heatmap) not in (0, 2):
             raise ConfigError(f"heatmap: expected two keys of params {sorted(self.params)}, got {self.heatmap}")
@@ -93,24 +157,69 @@ class SweepConfig:
             raise ConfigError(f"search: {self.search!r} cannot run grid params; use search: variant_generator")
 
 
-def _check_spec(key: str, spec: Any) -> None:
+def _number(where: str, value: Any, *, integer: bool = False) -> int | float:
+    """A distribution's argument as a finite number (an int for ``integer``); a ConfigError naming ``where``."""
+    if isinstance(value, str):      # PyYAML reads 1e-3 (no dot) as a string
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+    if integer:
+        if isinstance(value, float) and not value.is_integer():
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return int(value)
+    return value
+
+
+def _check_spec(key: str, spec: Any) -> Any:
+    """Check one params entry (a grid or a distribution with valid arguments); return it with its numbers read."""
     where = f"params.{key}"
     if isinstance(spec, list):
         if not spec:
-            raise ConfigError(f"{where}: an empty grid")
-        return
+            raise ConfigError(f"{where}: an empty grid; give at least one value")
+        return list(spec)
     if not isinstance(spec, dict) or len(spec) != 1:
         raise ConfigError(f"{where}: expected a list (grid) or one of {{grid, {', '.join(DISTRIBUTIONS)}}}: [args]")
     (kind, args), = spec.items()
     if kind == "grid":
         if not isinstance(args, list) or not args:
             raise ConfigError(f"{where}.grid: expected a non-empty list")
-        return
+        return {kind: list(args)}
     if kind not in DISTRIBUTIONS:
         raise ConfigError(f"{where}: unknown distribution {kind!r}; known: grid, {', '.join(DISTRIBUTIONS)}")
     n = DISTRIBUTIONS[kind]
     if not isinstance(args, list) or (n is not None and len(args) != n) or not args:
         raise ConfigError(f"{where}.{kind}: expected a list of {n or 'one or more'} values, got {args!r}")
+    if kind == "choice":
+        return {kind: list(args)}
+    where = f"{where}.{kind}"
+    vals = [_number(f"{where}[{i}]", v, integer=kind == "randint") for i, v in enumerate(args)]
+    if kind == "randn":
+        if vals[1] <= 0:
+            raise ConfigError(f"{where}: expected [mean, sd] with sd > 0, got {vals}")
+        return {kind: vals}
+    low, high = vals[0], vals[1]
+    if kind == "randint":
+        if high <= low:
+            raise ConfigError(f"{where}: expected [low, high] integers with high > low (high is exclusive: it "
+                              f"draws low .. high - 1), got {vals}")
+        return {kind: vals}
+    if kind == "loguniform" and low <= 0:
+        raise ConfigError(f"{where}: both bounds must be > 0 (a log scale), got {vals}")
+    if high <= low:
+        raise ConfigError(f"{where}: expected bounds with low < high, got {vals}" +
+                          (" (a constant belongs in fixed)" if high == low else ""))
+    if kind == "quniform":
+        q = vals[2]
+        if q <= 0:
+            raise ConfigError(f"{where}: q (the step values are rounded to) must be > 0, got {vals}")
+        if math.ceil(low / q) > math.floor(high / q):
+            raise ConfigError(f"{where}: no multiple of q = {q} lies between {low} and {high}, got {vals}")
+    return {kind: vals}
 
 
 def samples_of(spec: Any) -> list[Any]:
@@ -124,6 +233,9 @@ def samples_of(spec: Any) -> list[Any]:
         return [float(args[0])]
     if kind == "randint":
         return [int(args[0]), int(args[1]) - 1]
+    if kind == "quniform":      # Tune rounds to multiples of q inside the bounds
+        q = args[2]
+        return sorted({math.ceil(args[0] / q) * q, math.floor(args[1] / q) * q})
     return [args[0], args[1]]
 
 
@@ -150,14 +262,48 @@ def find_base(base: str, sweep_file: Path) -> Path:
     raise ConfigError(f"base: training config {base!r} not found (key 'base' in {sweep_file})")
 
 
-def check_trials(cfg: SweepConfig, base: Path, fixed: list[str], resolve: ResolveFn) -> None:
+def check_fixed(base: Path, sets: Sequence[tuple[str, str]], resolve: ResolveFn, source: Path | str) -> str | None:
+    """Resolve the base config with the overrides every trial gets (``(label, key=value)``: the sweep's ``fixed.<key>``,
+    then ``--set``); a bad one is a ConfigError naming its label and the sweep file. Returns the job's name."""
+    texts = [text for _, text in sets]
+    try:
+        resolved = resolve(base, texts)
+    except ConfigError as exc:
+        for i, label in enumerate(["base", *(label for label, _ in sets)]):     # the first prefix that fails
+            try:
+                resolve(base, texts[:i])
+            except ConfigError as first:
+                if label == "base":
+                    raise ConfigError(f"key 'base' in {source}: the training config {base} is invalid: {first}") \
+                        from None
+                where = f"key '{label}' in {source}" if label.startswith("fixed.") else \
+                    f"{label} (given to the sweep {source})"
+                raise ConfigError(f"{where} does not fit the base config {base}: {first}") from None
+        raise ConfigError(f"the fixed keys of {source} do not fit the base config {base}: {exc}") from None
+    job = getattr(resolved[1], "job", None) if isinstance(resolved, tuple) and len(resolved) == 2 else None
+    return job if isinstance(job, str) else None
+
+
+def check_metric(cfg: SweepConfig, job: str | None, base: Path, source: Path | str) -> None:
+    """Refuse a ``metric`` the base config's job does not report (:data:`REPORTED_KEYS`), before any trial runs."""
+    if job is None or reports(job, cfg.metric) is not False:
+        return
+    keys = ", ".join(sorted(REPORTED_KEYS[job]))
+    raise ConfigError(f"key 'metric' in {source}: {cfg.metric!r} is not a number job {job!r} (base config {base}) "
+                      f"reports in its summary; it reports: {keys}. (If the job does report it, add it to "
+                      "REPORTED_KEYS in distirl/actors/sweep.py.)")
+
+
+def check_trials(cfg: SweepConfig, base: Path, fixed: list[str], resolve: ResolveFn, *,
+                 source: Path | str = "the sweep file") -> None:
     """Resolve the base config with every grid value (and distribution bounds): errors before Ray starts."""
     for key, spec in cfg.params.items():
         for value in samples_of(spec):
             try:
                 resolve(base, fixed + [override_text(key, value)])
             except ConfigError as exc:
-                raise ConfigError(f"sweep key params.{key} = {value!r}: {exc}") from None
+                raise ConfigError(f"key 'params.{key}' in {source}: the value {value!r} does not fit the base config "
+                                  f"{base}: {exc}") from None
 
 
 def run_trial(config: dict[str, Any], *, train: TrainFn, base: str, fixed: list[str], trials_dir: str,
@@ -170,7 +316,8 @@ def run_trial(config: dict[str, Any], *, train: TrainFn, base: str, fixed: list[
     path = train(base, sets, out=trials_dir)
     summary = json.loads((path / "summary.json").read_text())
     if metric not in summary:
-        raise KeyError(f"metric {metric!r} is not a summary key of {base}; keys: {sorted(summary)}")
+        raise KeyError(f"metric {metric!r} is not a summary key of {base}; keys: {sorted(summary)} (a key missing "
+                       "from REPORTED_KEYS in distirl/actors/sweep.py)")
     metrics = {k: v for k, v in summary.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
     metrics["run_dir"] = str(path)
     tune.report(metrics)
@@ -253,8 +400,11 @@ def run_sweep(file: str | Path, *, train: TrainFn, resolve: ResolveFn, bundles: 
     sweep_file = Path(file)
     cfg = build(SweepConfig, load_yaml(sweep_file), source=str(sweep_file))
     base = find_base(cfg.base, sweep_file)
-    fixed = [override_text(k, v) for k, v in cfg.fixed.items()] + list(overrides)
-    check_trials(cfg, base, fixed, resolve)
+    sets = [(f"fixed.{k}", override_text(k, v)) for k, v in cfg.fixed.items()] + [(f"--set {o}", o) for o in overrides]
+    fixed = [text for _, text in sets]
+    job = check_fixed(base, sets, resolve, sweep_file)
+    check_metric(cfg, job, base, sweep_file)
+    check_trials(cfg, base, fixed, resolve, source=sweep_file)
     parent = (out_dir or (lambda value: Path(value).resolve()))(out or cfg.out)
     from ray import tune
 
@@ -262,6 +412,10 @@ def run_sweep(file: str | Path, *, train: TrainFn, resolve: ResolveFn, bundles: 
         searcher = tune.create_searcher(cfg.search, metric=cfg.metric, mode=cfg.mode)
     except Exception as exc:  # an unknown name or a searcher whose package is absent
         raise ConfigError(f"search: cannot create Tune search algorithm {cfg.search!r}: {exc}") from None
+    try:        # the params were checked (SweepConfig): Tune refusing them here is a gap in those checks
+        space = tune_space(cfg.params)
+    except Exception as exc:
+        raise ConfigError(f"key 'params' in {sweep_file}: Tune refuses the search space: {exc}") from None
     from distirl.actors.cluster import ensure_ray
 
     plan = dict(bundles=bundles, base=str(base), fixed=fixed, driver_cpus=cfg.cpus_per_trial)
@@ -270,7 +424,7 @@ def run_sweep(file: str | Path, *, train: TrainFn, resolve: ResolveFn, bundles: 
         check_fit(plan, cfg.params)
         name = name or cfg.name or sweep_file.stem
         root = Path(parent).resolve() / name
-        if (root / "trials.csv").exists():
+        if (root / "trials.csv").exists() or (root / "sweep.yaml").exists():     # a sweep's, even a failed one
             root = root.parent / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
         root.mkdir(parents=True, exist_ok=True)
         (root / "sweep.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
@@ -281,7 +435,7 @@ def run_sweep(file: str | Path, *, train: TrainFn, resolve: ResolveFn, bundles: 
         )
         tuner = tune.Tuner(
             trainable,
-            param_space=tune_space(cfg.params),
+            param_space=space,
             tune_config=tune.TuneConfig(metric=cfg.metric, mode=cfg.mode, num_samples=cfg.num_samples,
                                         search_alg=searcher, reuse_actors=True,
                                         max_concurrent_trials=cfg.max_concurrent_trials or None),

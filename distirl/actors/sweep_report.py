@@ -1,5 +1,6 @@
 """The report of a finished sweep: ``trials.csv``, ``best.json``, ``heatmap.png`` and, for a ``scaling`` key,
-``scaling.png`` (``cfg`` is the sweep's :class:`~distirl.actors.sweep.SweepConfig`)."""
+``scaling.png`` (``cfg`` is the sweep's :class:`~distirl.actors.sweep.SweepConfig`); a report that fails leaves its
+rows in ``trials-failed.csv`` and no ``trials.csv``."""
 from __future__ import annotations
 
 import csv
@@ -30,19 +31,39 @@ def _ok(row: dict[str, Any], metric: str) -> bool:
     return not row["error"] and isinstance(v, (int, float)) and math.isfinite(v)
 
 
+FAILED_CSV = "trials-failed.csv"
+"""Where the trial rows go when the report fails (every trial failed, or a plot broke): never ``trials.csv``,
+which a sweep folder holds only once its report is complete."""
+
+
 def write_report(root: Path, cfg: Any, rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Write ``trials.csv``, ``heatmap.png`` and ``best.json``; return the best trial's record."""
+    """Write ``trials.csv``, ``heatmap.png`` and ``best.json``; return the best trial's record. ``trials.csv`` comes
+    last, once the rest is written: on any failure the rows are left in :data:`FAILED_CSV` instead and no
+    ``best.json`` is written."""
     columns: list[str] = []
     for row in rows:
         columns += [k for k in row if k not in columns]
-    with (root / "trials.csv").open("w", newline="") as fh:
+    staged = root / "trials.csv.partial"
+    with staged.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, columns)
         writer.writeheader()
         writer.writerows(rows)
+    try:
+        best = _report(root, cfg, rows)
+    except BaseException:
+        staged.replace(root / FAILED_CSV)
+        raise
+    (root / FAILED_CSV).unlink(missing_ok=True)
+    staged.replace(root / "trials.csv")
+    return best
+
+
+def _report(root: Path, cfg: Any, rows: list[dict[str, Any]]) -> dict[str, Any]:
     good = [r for r in rows if _ok(r, cfg.metric)]
     if not good:
-        first = next((r["error"] for r in rows if r["error"]), "no trial reported the metric")
-        raise RuntimeError(f"sweep {root}: every trial failed ({len(rows)} trials); first error: {first}")
+        first = next((r["error"] for r in rows if r["error"]), f"no trial reported the metric {cfg.metric!r}")
+        raise RuntimeError(f"sweep {root}: every trial failed ({len(rows)} trials; their rows are in {FAILED_CSV}); "
+                           f"first error: {first}")
     pick = max if cfg.mode == "max" else min
     best_row = pick(good, key=lambda r: r[cfg.metric])
     best = {
@@ -59,10 +80,10 @@ def write_report(root: Path, cfg: Any, rows: list[dict[str, Any]]) -> dict[str, 
         "num_failed": len(rows) - len(good),
         "base": cfg.base,
     }
-    (root / "best.json").write_text(json.dumps(best, indent=2, sort_keys=True, default=str))
     plot_heatmap(root / "heatmap.png", cfg, good)
     if cfg.scaling:
         plot_scaling(root / "scaling.png", cfg, good)
+    (root / "best.json").write_text(json.dumps(best, indent=2, sort_keys=True, default=str))
     return best
 
 
