@@ -73,9 +73,12 @@ def record_parser() -> argparse.ArgumentParser:
 
 
 def context_of(args: argparse.Namespace) -> JobContext:
-    """The :class:`JobContext` of parsed training arguments."""
+    """The :class:`JobContext` of parsed training arguments; an empty ``--resume`` is a ConfigError (it would
+    otherwise start a new run of the default config)."""
+    if args.resume is not None and not args.resume.strip():
+        raise ConfigError("--resume is empty: give the run folder to continue (runs/<name>)")
     return JobContext(workers=args.workers, serial=args.serial, address=args.address,
-                      resume=Path(args.resume) if args.resume else None, progress=not args.no_progress)
+                      resume=Path(args.resume) if args.resume is not None else None, progress=not args.no_progress)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

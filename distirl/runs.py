@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from distirl.config import REPO_ROOT
+from distirl.config import REPO_ROOT, ConfigError
 from distirl.hardware import cpu_info
 
 CONTRACT_KEYS = ("status", "eval_return", "env_steps", "wall_s", "env_steps_per_s", "restarts", "dropped_messages",
@@ -68,20 +68,30 @@ class RunFolder:
         self.started = time.time()
 
     @classmethod
-    def create(cls, out: str | Path, name: str, job: str, **kwargs: Any) -> RunFolder:
+    def create(cls, out: str | Path, name: str, job: str, *, key: str = "run.out", **kwargs: Any) -> RunFolder:
         """A new folder ``out/name`` (``out/<job>-<timestamp>`` when name is empty); when that one holds a run, or
         another run claims it at the same moment, ``name-<time>`` (then ``name-<time>-2``, ...). A folder is claimed
-        by creating its ``metrics.csv`` exclusively, so two runs started together never share one."""
+        by creating its ``metrics.csv`` exclusively, so two runs started together never share one. An ``out`` that is
+        a file, lies under one, or cannot be written is a ConfigError naming ``key`` (where ``out`` came from) and the
+        path."""
         if not name:
             name = f"{job}-{time.strftime('%Y%m%d-%H%M%S')}"
+        out = Path(out)
+        blocker = next((p for p in (out, *out.parents) if p.exists()), None)
+        if blocker is not None and not blocker.is_dir():
+            raise ConfigError(f"{key}: {out} cannot hold run folders: {blocker} is a file, not a folder")
         stamp = time.strftime("%H%M%S")
         for attempt in range(1000):
-            path = Path(out) / (name if attempt == 0 else f"{name}-{stamp}" + (f"-{attempt}" if attempt > 1 else ""))
-            path.mkdir(parents=True, exist_ok=True)
+            path = out / (name if attempt == 0 else f"{name}-{stamp}" + (f"-{attempt}" if attempt > 1 else ""))
             try:
+                path.mkdir(parents=True, exist_ok=True)
                 os.close(os.open(path / "metrics.csv", os.O_CREAT | os.O_EXCL | os.O_WRONLY))
             except FileExistsError:
-                continue
+                if path.is_dir():
+                    continue
+                raise ConfigError(f"{key}: cannot make the run folder {path}: a file of that name is there") from None
+            except OSError as exc:
+                raise ConfigError(f"{key}: cannot make the run folder {path}: {exc.strerror or exc}") from None
             return cls(path, **kwargs)
         raise RuntimeError(f"no free run folder for {name!r} under {out}")
 

@@ -79,6 +79,7 @@ def test_export_import_round_trip(store, pendulum_demos, pendulum_dataset):
 def test_gail_trains_from_a_minari_config(tmp_path, pendulum_dataset):
     raw = yaml.safe_load(Path("configs/gail_invertedpendulum.yaml").read_text())
     raw["imitation"]["demos"] = f"minari:{pendulum_dataset}"
+    raw["imitation"]["num_trajectories"] = 0                  # all 3 of the test dataset
     config = tmp_path / "gail_minari.yaml"
     config.write_text(yaml.safe_dump(raw))
     folder = run_training(config, GAIL_SMOKE + ["run.name=gail-minari"], out=tmp_path,
@@ -93,7 +94,8 @@ def test_gail_trains_from_a_minari_config(tmp_path, pendulum_dataset):
 def test_bc_trains_from_a_minari_override(tmp_path, pendulum_dataset, capsys):
     rc = main(["--config", "configs/bc_hopper.yaml", "--out", str(tmp_path), "--no-progress",
                "--set", "env.id=InvertedPendulum-v5", "--set", f"imitation.demos=minari:{pendulum_dataset}",
-               "--set", "bc.epochs=1", "--set", "eval.episodes=1", "--set", "run.name=bc-minari"])
+               "--set", "imitation.num_trajectories=0", "--set", "bc.epochs=1", "--set", "eval.episodes=1",
+               "--set", "run.name=bc-minari"])
     assert rc == 0, capsys.readouterr().err
     s = json.loads((tmp_path / "bc-minari" / "summary.json").read_text())
     assert s["demo_trajectories"] == 3 and s["env_id"] == "InvertedPendulum-v5" and np.isfinite(s["eval_return"])

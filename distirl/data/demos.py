@@ -22,7 +22,11 @@ meta           () str               JSON: format_version, env_id, observation_sp
 from __future__ import annotations
 
 import json
+import math
+import os
 import time
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +38,14 @@ FORMAT_VERSION = 1
 FIELDS = ("obs", "actions", "rewards", "lengths", "terminated", "truncated", "meta")
 MINARI_PREFIX = "minari:"
 """A demonstration source ``minari:<dataset id>`` names a local Minari dataset (:mod:`distirl.data.minari_io`)."""
+MAX_ABS_OBS = 1e6
+"""Largest observation magnitude a demonstration file may hold: beyond it the file is corrupt (or its env is not one
+this project learns from), and normalising by such values turns behavioural cloning's loss into NaN."""
+ACTION_TOLERANCE = 1e-5
+"""Box actions may exceed the action space's bounds by this much times max(1, |bound|): the recorder stores the
+policy's action clipped to the bounds in float32, so a valid file never goes past them by more than rounding."""
+NUMERIC_META = ("expert_return", "random_return")
+"""Meta keys that must hold finite numbers when present (``random_return`` may be null: not known)."""
 
 
 class DemoError(ValueError):
@@ -133,7 +145,21 @@ class DemoSet:
             if arr.dtype.kind == "f":
                 finite = np.isfinite(arr).reshape(len(arr), -1).all(1)
                 rows = np.flatnonzero(~finite)
-                need(name, len(rows) == 0, f"contains NaN or inf at row {int(rows[0]) if len(rows) else -1}")
+                if len(rows):
+                    need(name, False, f"contains NaN or inf at row {self.where(name, int(rows[0]))}")
+        huge = np.abs(self.obs).reshape(len(self.obs), -1).max(1, initial=0.0) > MAX_ABS_OBS
+        if huge.any():
+            r = int(np.flatnonzero(huge)[0])
+            v = self.obs[r].reshape(-1)[np.argmax(np.abs(self.obs[r]).reshape(-1))]
+            need("obs", False, f"has {float(v):.6g} at row {self.where('obs', r)}: observations beyond "
+                 f"+-{MAX_ABS_OBS:g} are not sane (a corrupt file, or another env's data)")
+        check_meta(self.meta, src)
+
+    def where(self, name: str, row: int) -> str:
+        """``row (trajectory k, step t)`` of a row of field ``name`` (obs rows count T_k + 1 per trajectory)."""
+        per = self.lengths + 1 if name == "obs" else self.lengths
+        k = int(np.searchsorted(np.cumsum(per), row, side="right"))
+        return f"{row} (trajectory {k}, step {row - int(per[:k].sum())})"
 
     @property
     def num_trajectories(self) -> int:
@@ -183,6 +209,23 @@ class DemoSet:
                        lengths=self.lengths[:k], terminated=self.terminated[:k], truncated=self.truncated[:k],
                        meta=dict(self.meta, expert_return=float(self.returns()[:k].mean())), source=self.source)
 
+    def check_action_bounds(self, act_space: gym.spaces.Box, where: str = "the env") -> None:
+        """Raise a DemoError naming the field, the first bad row and its trajectory when a Box action lies outside
+        ``act_space``'s bounds by more than :data:`ACTION_TOLERANCE` (relative to the bound, at least absolute)."""
+        low, high = act_space.low.astype(np.float64), act_space.high.astype(np.float64)
+        acts = self.actions.astype(np.float64)
+        slack_low = ACTION_TOLERANCE * np.maximum(1.0, np.abs(np.where(np.isfinite(low), low, 0.0)))
+        slack_high = ACTION_TOLERANCE * np.maximum(1.0, np.abs(np.where(np.isfinite(high), high, 0.0)))
+        bad = ((acts < low - slack_low) | (acts > high + slack_high)).reshape(len(acts), -1)
+        rows = np.flatnonzero(bad.any(1))
+        if len(rows):
+            r = int(rows[0])
+            j = int(np.flatnonzero(bad[r])[0])
+            raise DemoError(f"{self.source}: field 'actions' has {float(acts.reshape(len(acts), -1)[r, j]):.6g} "
+                            f"(component {j}) at row {self.where('actions', r)}, outside the bounds "
+                            f"[{low.reshape(-1)[j]:g}, {high.reshape(-1)[j]:g}] of {where}'s action space "
+                            f"{act_space}")
+
     def check_spaces(self, obs_space: gym.Space, act_space: gym.Space, env_id: str = "") -> None:
         """Raise a DemoError naming the file, the field and both shapes when the env's spaces differ."""
         where = f"env {env_id}" if env_id else "the env"
@@ -195,14 +238,85 @@ class DemoSet:
                                 f"{self.actions.dtype}, but {where} has discrete actions {act_space}")
             bad = np.flatnonzero((self.actions < 0) | (self.actions >= act_space.n))
             if len(bad):
-                raise DemoError(f"{self.source}: field 'actions' has {self.actions[bad[0]]} at row {bad[0]}, "
-                                f"outside {act_space}")
-        elif self.actions.shape[1:] != act_space.shape:
+                raise DemoError(f"{self.source}: field 'actions' has {self.actions[bad[0]]} at row "
+                                f"{self.where('actions', int(bad[0]))}, outside {act_space}")
+        elif not isinstance(act_space, gym.spaces.Box) or self.actions.shape[1:] != act_space.shape:
             raise DemoError(f"{self.source}: field 'actions' has per-step shape {self.actions.shape[1:]}, but "
                             f"{where} has action space {act_space} (demonstrations for another env?)")
+        else:
+            self.check_action_bounds(act_space, where)
         if env_id and self.env_id and self.env_id != env_id:
             raise DemoError(f"{self.source}: recorded on {self.env_id!r} (meta 'env_id'), but the config's env "
                             f"is {env_id!r}")
+
+
+def check_meta(meta: Any, source: str) -> None:
+    """Raise a DemoError naming ``source`` unless ``meta`` is a mapping whose known keys have usable types."""
+    if not isinstance(meta, dict):
+        raise DemoError(f"{source}: field 'meta' must be a JSON object, got {type(meta).__name__} ({meta!r:.80})")
+    for key in NUMERIC_META:
+        value = meta.get(key)
+        if value is None and (key == "random_return" or key not in meta):
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(float(value)):
+            raise DemoError(f"{source}: meta '{key}' must be a finite number, got {value!r:.80}")
+    for key in ("env_id", "command"):
+        if key in meta and not isinstance(meta[key], str):
+            raise DemoError(f"{source}: meta '{key}' must be a string, got {meta[key]!r:.80}")
+
+
+NOT_NPZ = "not a demonstrations .npz (np.savez archive of the fields {fields})"
+
+
+def read_npz(path: Path, what: str = "", exc_type: type[ValueError] = DemoError,
+             keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """The arrays of the .npz ``path`` (those of ``keys`` that it has, when given), read without unpickling;
+    ``exc_type`` naming the file and what it is not (``what``) for anything numpy cannot read as such: a
+    truncated or corrupt archive, an empty file, a renamed .npy, a text or pickle file, object arrays."""
+    what = what or NOT_NPZ.format(fields=list(FIELDS))
+
+    def fail(why: str) -> ValueError:
+        return exc_type(f"{path}: {what}: {why}")
+
+    try:
+        data = np.load(path, allow_pickle=False)
+    except EOFError:
+        raise fail("the file is empty") from None
+    except (zipfile.BadZipFile, zlib.error) as exc:
+        raise fail(f"a truncated or corrupt zip archive ({exc})") from None
+    except ValueError:     # numpy's words are about unpickling; the point is that this is no .npz
+        raise fail("a text file, a pickle or a damaged .npy (never unpickled)") from None
+    except OSError as exc:
+        raise fail(f"unreadable ({exc})") from None
+    if not hasattr(data, "files"):
+        raise fail(f"a single .npy array of shape {getattr(data, 'shape', '?')}, not an archive of named fields")
+    out: dict[str, np.ndarray] = {}
+    with data:
+        for key in data.files if keys is None else [k for k in keys if k in data.files]:
+            try:
+                out[key] = data[key]
+            except (zipfile.BadZipFile, zlib.error, EOFError, KeyError, OSError) as exc:
+                raise fail(f"member '{key}' of the zip archive is corrupt ({type(exc).__name__}: {exc})") from None
+            except ValueError:
+                raise fail(f"member '{key}' is an object array (never unpickled) or corrupt") from None
+    return out
+
+
+def check_out_path(path: str | Path, flag: str = "--out") -> Path:
+    """``path`` as a file to write: a DemoError naming ``flag`` when it is a folder, when a parent is a file or
+    when the nearest existing folder above it is not writable (checked before anything is recorded)."""
+    p = Path(path)
+    if p.is_dir():
+        raise DemoError(f"{flag} {p}: is a folder; give a file path (.npz)")
+    parent = p.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise DemoError(f"{flag} {p}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise DemoError(f"{flag} {p}: folder {parent} is not writable")
+    return p
 
 
 def save_demos(demos: DemoSet, path: str | Path) -> Path:
@@ -223,18 +337,18 @@ def load_demos(path: str | Path, *, obs_space: gym.Space | None = None, act_spac
     p = Path(path)
     if not p.is_file():
         raise DemoError(f"demonstration file not found: {p}")
-    try:
-        with np.load(p, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
-        raise DemoError(f"{p}: not a readable .npz demonstration file ({exc})") from None
+    arrays = read_npz(p)
     missing = [f for f in FIELDS if f not in arrays]
     if missing:
         raise DemoError(f"{p}: missing field '{missing[0]}' (a demonstration file has {list(FIELDS)})")
+    raw = arrays.pop("meta")
+    if raw.dtype.kind != "U" or raw.shape != ():
+        raise DemoError(f"{p}: field 'meta' must be a 0-d string array of JSON, got {raw.dtype} of shape {raw.shape}")
     try:
-        meta = json.loads(str(arrays.pop("meta")))
+        meta = json.loads(str(raw))
     except json.JSONDecodeError as exc:
         raise DemoError(f"{p}: field 'meta' is not JSON ({exc})") from None
+    check_meta(meta, str(p))
     if meta.get("format_version") != FORMAT_VERSION:
         raise DemoError(f"{p}: field 'meta' has format_version {meta.get('format_version')!r}, "
                         f"expected {FORMAT_VERSION}")
@@ -311,12 +425,13 @@ def record_demos(policy: Any, env: gym.Env, *, env_id: str, episodes: int, seed:
 
 def _imitation_npz(p: Path) -> list[dict[str, np.ndarray]]:
     """The ``imitation`` library's condensed .npz: obs/acts concatenated, ``indices`` = K-1 split points."""
-    with np.load(p, allow_pickle=False) as data:   # 'infos' (pickled objects) is never read
-        for key in ("obs", "acts", "terminal", "indices"):
-            if key not in data.files:
-                raise DemoError(f"{p}: missing field '{key}' of the imitation .npz trajectory format")
-        obs, acts, term, idx = data["obs"], data["acts"], data["terminal"], data["indices"].astype(np.int64)
-        rews = data["rews"] if "rews" in data.files else None
+    data = read_npz(p, "not an imitation-library trajectories .npz (obs, acts, terminal, indices[, rews])",
+                    keys=("obs", "acts", "terminal", "indices", "rews"))   # 'infos' (pickled objects) is never read
+    for key in ("obs", "acts", "terminal", "indices"):
+        if key not in data:
+            raise DemoError(f"{p}: missing field '{key}' of the imitation .npz trajectory format")
+    obs, acts, term, idx = data["obs"], data["acts"], data["terminal"], data["indices"].astype(np.int64)
+    rews = data.get("rews")
     k = len(term)
     if len(idx) != k - 1:
         raise DemoError(f"{p}: field 'indices' has {len(idx)} split points for {k} trajectories (expected {k - 1})")

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 import distirl.envs  # noqa: F401  (registers the distirl/ ids)
+from distirl.config import ConfigError
 from distirl.envs.vector import VectorEnv
 
 
@@ -22,12 +23,37 @@ class EnvConfig:
     num_envs: int = 8
     """Copies per rollout worker (a synchronous vector env)."""
     max_episode_steps: int = 0
-    """Override of the id's time limit; 0 keeps the registered one."""
+    """Override of the id's time limit (>= 1); 0 keeps the registered one."""
 
     def __post_init__(self) -> None:
         check_env_id(self.id)
         if self.num_envs < 1:
             raise ValueError(f"env.num_envs must be >= 1, got {self.num_envs}")
+        if self.max_episode_steps < 0:
+            raise ConfigError(f"env.max_episode_steps must be >= 1 when set (0 keeps the registered time limit of "
+                              f"{self.id}), got {self.max_episode_steps}")
+        if self.kwargs:
+            check_env_kwargs(self)
+
+
+_CHECKED_KWARGS: set[tuple[str, str]] = set()
+"""(id, repr of kwargs) already constructed once in this process by :func:`check_env_kwargs`."""
+
+
+def check_env_kwargs(config: EnvConfig) -> None:
+    """Construct one env of ``config`` (once per id and kwargs in a process) and turn the constructor's complaint
+    about ``env.kwargs`` into a ConfigError naming the key, so a bad keyword fails at config time, before any run
+    folder exists. Configs without kwargs construct nothing here."""
+    key = (config.id, repr(sorted(config.kwargs.items(), key=lambda kv: str(kv[0]))))
+    if key in _CHECKED_KWARGS:
+        return
+    try:
+        env = gym.make(config.id, **config.kwargs)
+    except (TypeError, ValueError, AssertionError, gym.error.Error) as exc:
+        raise ConfigError(f"env.kwargs {config.kwargs!r} do not construct {config.id}: "
+                          f"{type(exc).__name__}: {exc}") from None
+    env.close()
+    _CHECKED_KWARGS.add(key)
 
 
 def check_env_id(env_id: str) -> None:

@@ -181,20 +181,57 @@ def record_expert_demos(n: int = DEMO_SHAPE[0], length: int = DEMO_SHAPE[1],
 
 
 def load_expert_demos(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read ``demos`` (M, T, 3) and ``lengths`` (M,), validating shapes and grid bounds."""
+    """Read ``demos`` (M, T, 3) and ``lengths`` (M,), validated (:func:`load_expert_file`; ``returns`` optional)."""
+    demos, lengths, _ = load_expert_file(path, need_returns=False)
+    return demos, lengths
+
+
+def load_expert_file(path: str | Path, *, need_returns: bool = True
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Read and validate a file of :func:`main`'s ``record``: ``demos`` (M, T, 3) real (position, velocity,
+    action) rows inside the grid, with actions in {0, 1, 2}; ``lengths`` (M,) integers in [0, T]; ``returns`` (M,)
+    finite reals (None when absent and not ``need_returns``). Read without unpickling; an MDPError names the file
+    and the array otherwise."""
+    from distirl.data.demos import read_npz
+
     p = Path(path)
     if not p.is_file():
         raise MDPError(f"demonstration file not found: {p}")
-    with np.load(p) as z:
-        if "demos" not in z or "lengths" not in z:
-            raise MDPError(f"{p}: expected arrays 'demos' and 'lengths', found {sorted(z.files)}")
-        demos, lengths = z["demos"], z["lengths"]
+    z = read_npz(p, "not a MountainCar demonstrations .npz (arrays demos, lengths, returns of "
+                 "`python -m distirl.envs.mountaincar record`)", exc_type=MDPError,
+                 keys=("demos", "lengths", "returns"))
+    if "demos" not in z or "lengths" not in z:
+        raise MDPError(f"{p}: expected arrays 'demos' and 'lengths', found {sorted(z)}")
+    demos, lengths, returns = z["demos"], z["lengths"], z.get("returns")
     if demos.ndim != 3 or demos.shape[2] != 3:
         raise MDPError(f"{p}: array 'demos' must have shape (M, T, 3), got {demos.shape}")
     if lengths.shape != (demos.shape[0],):
         raise MDPError(f"{p}: array 'lengths' must have shape ({demos.shape[0]},), got {lengths.shape}")
+    if demos.dtype.kind not in "fiu":
+        raise MDPError(f"{p}: array 'demos' must hold real numbers, got dtype {demos.dtype}")
+    if lengths.dtype.kind not in "iu":
+        raise MDPError(f"{p}: array 'lengths' must hold integers, got dtype {lengths.dtype}")
+    bad = np.flatnonzero((lengths < 0) | (lengths > demos.shape[1]))
+    if len(bad):
+        raise MDPError(f"{p}: array 'lengths' index {int(bad[0])}: {int(lengths[bad[0]])} outside [0, "
+                       f"{demos.shape[1]}] (T of 'demos')")
+    if not np.isfinite(demos).all():
+        idx = tuple(int(i) for i in np.argwhere(~np.isfinite(demos))[0])
+        raise MDPError(f"{p}: array 'demos' has a NaN or inf at index {idx}")
+    acts = demos[..., 2]
+    off = ~np.isin(acts, np.arange(N_ACTIONS)) & (np.arange(demos.shape[1])[None, :] < lengths[:, None])
+    if off.any():
+        idx = tuple(int(i) for i in np.argwhere(off)[0])
+        raise MDPError(f"{p}: array 'demos' index {idx + (2,)}: action {acts[idx]:g} is not one of 0, 1, 2")
     discretise(demos[..., :2], name="demos")
-    return demos, lengths
+    if returns is None:
+        if need_returns:
+            raise MDPError(f"{p}: missing array 'returns' (M,) of the expert's episode returns; found {sorted(z)}")
+    elif returns.shape != lengths.shape or returns.dtype.kind not in "fiu" or not np.isfinite(returns).all():
+        raise MDPError(f"{p}: array 'returns' must hold {lengths.shape[0]} finite reals (one per demonstration), "
+                       f"got {returns.dtype} of shape {returns.shape}"
+                       + (" with NaN or inf" if returns.dtype.kind in "fiu" and returns.shape == lengths.shape else ""))
+    return demos, lengths, returns
 
 
 def demos_to_states(demos: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

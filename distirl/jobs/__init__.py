@@ -3,6 +3,7 @@
 A job module exposes ``JOB = Job(config_cls=..., run=...)``. ``config_cls`` is a frozen dataclass
 whose fields include ``job: str`` and ``run: RunConfig``; ``run(cfg, folder, ctx)`` trains or
 solves, logs through ``folder`` and returns the job's own summary keys (a dict of plain values).
+A job that can continue a run with ``--resume`` says so with ``check_resume``; the others are refused.
 """
 from __future__ import annotations
 
@@ -78,6 +79,16 @@ class Job:
     workers: str = ""
     """What ``--workers N`` sets in this job (e.g. ``workers.num_workers``); empty: the job has no workers and
     ``--workers`` is refused."""
+    check_resume: Callable[[Any, Path], None] | None = None
+    """Whether and how the job resumes: ``check_resume(cfg, folder)`` checks the run folder's checkpoint against the
+    resolved config for ``--resume`` before anything is written (a ConfigError naming the file and what is wrong);
+    None (the default): the job cannot resume, and :func:`~distirl.jobs.training.run_training` refuses ``--resume``
+    before it touches the folder."""
+
+    @property
+    def resumable(self) -> bool:
+        """Whether ``--resume`` can continue a run of this job."""
+        return self.check_resume is not None
 
 
 def get_job(name: str, source: str = "<config>") -> Job:

@@ -18,13 +18,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from distirl.actors.runner import RLJobConfig, run_rl_job
+from distirl.actors.runner import RLJobConfig, check_resume_checkpoint, run_rl_job
 from distirl.config import REPO_ROOT, ConfigError, RunConfig
 from distirl.data.demos import (
     MINARI_PREFIX,
     DemoError,
     DemoSet,
     Transitions,
+    check_out_path,
     normalized_score,
     random_return,
     record_demos,
@@ -56,8 +57,9 @@ class ImitationConfig:
     """Demonstration file (.npz, see :mod:`distirl.data.demos`); relative paths resolve from the
     working directory, then from the repository root. ``minari:<dataset id>`` reads that dataset from the
     local Minari store (``MINARI_DATASETS_PATH``; never downloaded) and validates it the same way."""
-    num_trajectories: int = 25
-    """Use the first this many trajectories; 0 uses all."""
+    num_trajectories: int = 0
+    """Use the first this many trajectories; 0 uses all. A count above the file's number of trajectories is a
+    ConfigError."""
     bc_warm_start: bool = False
     """Pre-train the policy by behavioural cloning (the ``bc`` section) before the first rollout."""
     init_checkpoint: str = ""
@@ -137,7 +139,25 @@ def load_job_demos(env: EnvConfig, imitation: ImitationConfig) -> DemoSet:
         demos = load_demo_source(source, obs_space=obs_space, act_space=act_space, env_id=env.id)
     except DemoError as exc:
         raise ConfigError(f"key 'imitation.demos': {exc}") from None
+    if imitation.num_trajectories > demos.num_trajectories:
+        raise ConfigError(f"key 'imitation.num_trajectories': {imitation.num_trajectories} trajectories asked, but "
+                          f"{demos.source} (imitation.demos) has {demos.num_trajectories} trajectories; ask for at "
+                          f"most {demos.num_trajectories} (0 uses all)")
     return demos.head(imitation.num_trajectories) if imitation.num_trajectories else demos
+
+
+def expert_transitions(demos: DemoSet, imitation: ImitationConfig, seed: int) -> Transitions:
+    """The expert transitions after ``imitation.subsample``; a ConfigError naming the key when they number fewer
+    than the trajectories used (less than one kept per trajectory: the losses then average over next to nothing,
+    or over nothing and turn NaN)."""
+    expert = demos.transitions(imitation.subsample, seed)
+    if len(expert) < demos.num_trajectories:
+        shortest = int(demos.lengths.min())
+        raise ConfigError(f"key 'imitation.subsample': {imitation.subsample} keeps {len(expert)} expert transitions "
+                          f"of {demos.num_transitions} in {demos.num_trajectories} trajectories of {demos.source}; "
+                          f"at least one per trajectory ({demos.num_trajectories}) is needed: use a subsample "
+                          f"<= {shortest} (the shortest trajectory's length)")
+    return expert
 
 
 def load_checkpoint_weights(path: str, env: EnvConfig, policy: PolicyConfig,
@@ -210,7 +230,7 @@ def run_imitation_job(cfg: ImitationJobConfig, folder: Any, ctx: Any) -> dict[st
     demos = load_job_demos(cfg.env, cfg.imitation)
     weights = load_checkpoint_weights(cfg.imitation.init_checkpoint, cfg.env, cfg.policy) \
         if cfg.imitation.init_checkpoint else None
-    obs_space, act_space = spaces_of(cfg.env)
+    expert = expert_transitions(demos, cfg.imitation, cfg.run.seed)
     expert_ret = float(demos.returns().mean())
     rand = demos.meta.get("random_return")
     if rand is None:
@@ -220,7 +240,6 @@ def run_imitation_job(cfg: ImitationJobConfig, folder: Any, ctx: Any) -> dict[st
     if cfg.imitation.target_score > 0:
         target = rand + cfg.imitation.target_score * (expert_ret - rand)
         cfg = replace(cfg, eval=replace(cfg.eval, target_return=target))
-    expert = demos.transitions(cfg.imitation.subsample, cfg.run.seed)
     factory = reward_learner_factory(cfg, expert)
     policy_init = None
     if weights is not None or cfg.imitation.bc_warm_start:
@@ -251,14 +270,15 @@ def run_bc_job(cfg: BCJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
     from distirl.rl.ppo import PPOConfig
 
     demos = load_job_demos(cfg.env, cfg.imitation)
-    expert = demos.transitions(cfg.imitation.subsample, cfg.run.seed)
+    expert = expert_transitions(demos, cfg.imitation, cfg.run.seed)
     t0 = time.perf_counter()
     learner = Learner(env=cfg.env, policy=cfg.policy, ppo=PPOConfig(), learner=LearnerConfig(),
                       evaluation=cfg.eval, seed=cfg.run.seed)
     metrics = BC(learner.policy, cfg.bc, seed=cfg.run.seed).fit(expert)
     fit_s = time.perf_counter() - t0
     ret = learner.evaluate()
-    rand = demos.meta.get("random_return", float("nan"))
+    rand = demos.meta.get("random_return")
+    rand = float("nan") if rand is None else float(rand)           # null or absent: not known
     expert_ret = float(demos.returns().mean())
     folder.log(0, metrics | {"eval_return": ret, "fit_s": fit_s})
     (folder.checkpoints / "last.pt").write_bytes(learner.state())
@@ -273,6 +293,9 @@ def checkpoint_policy(checkpoint: str | Path) -> tuple[Any, Any]:
     from distirl.jobs.training import resolve_config
 
     ckpt = Path(checkpoint)
+    if not ckpt.is_file():
+        raise ConfigError(f"--checkpoint {ckpt}: the checkpoint file does not exist"
+                          + (" (it is a folder; give runs/<name>/checkpoints/<file>.pt)" if ckpt.is_dir() else ""))
     config_path = ckpt.parent.parent / "config.yaml"
     if not config_path.is_file():
         raise ConfigError(f"--checkpoint {ckpt}: no config.yaml at {config_path} (expected runs/<name>/checkpoints/)")
@@ -299,6 +322,11 @@ def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = No
             check_dataset_id(minari_id, exists=False)
         except DemoError as exc:
             raise ConfigError(f"--minari-id {minari_id}: {exc}") from None
+    if out is not None:
+        try:                                    # before recording: a writable file path
+            check_out_path(out, "--out")
+        except DemoError as exc:
+            raise ConfigError(str(exc)) from None
     cfg, policy = checkpoint_policy(checkpoint)
     env = make_env(cfg.env)
     command = (f"python launch.py record --checkpoint {checkpoint} --episodes {episodes}"
@@ -330,6 +358,10 @@ def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = No
                         + " and ".join(written))
 
 
-JOBS = {name: Job(config_cls=ImitationJobConfig, run=run_imitation_job, workers="workers.num_workers")
+# --resume restores the checkpoint's reward learner state into a fresh one of the job's kind before anything is written
+JOBS = {name: Job(config_cls=ImitationJobConfig, run=run_imitation_job, workers="workers.num_workers",
+                  check_resume=functools.partial(check_resume_checkpoint, reward_learner=lambda cfg: (
+                      reward_learner_factory(cfg, expert_transitions(load_job_demos(cfg.env, cfg.imitation),
+                                                                     cfg.imitation, cfg.run.seed))())))
         for name in ("gail", "vail", "airl", "dac", "gcl_continuous")}
-JOBS["bc"] = Job(config_cls=BCJobConfig, run=run_bc_job)
+JOBS["bc"] = Job(config_cls=BCJobConfig, run=run_bc_job)      # fits in one go: no check_resume, --resume is refused

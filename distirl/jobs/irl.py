@@ -264,6 +264,10 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
                           "and MountainCar runs have demonstrations only")
     spec = mc.MountainCarSpec(samples_per_cell=m.samples_per_cell, features=m.features, n_rbf=m.n_rbf,
                               discount=m.discount, horizon=m.horizon, seed=cfg.run.seed)
+    try:                    # every array checked before the model is estimated and anything is written
+        raw, lengths, expert = mc.load_expert_file(m.demos_path)
+    except MDPError as exc:
+        raise ConfigError(f"key 'mountaincar.demos_path': {exc}") from None
     t0 = time.perf_counter()
     if m.estimator == "ray" and not ctx.serial:
         from distirl.actors.mdp_estimation import estimate_counts_ray
@@ -274,7 +278,6 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
         counts = mc.sample_cell_transitions(range(mc.N_CELLS), spec.samples_per_cell, spec.seed)
     mdp = mc.mdp_from_counts(counts, mc.reset_distribution(1000, spec.seed), spec)
     model_s = time.perf_counter() - t0
-    raw, lengths = mc.load_expert_demos(m.demos_path)
     states, actions = mc.demos_to_states(raw[:, :m.horizon], np.minimum(lengths, m.horizon))
     demos = TabularDemonstrations(states=states, actions=actions)
     mu_fn = None
@@ -301,7 +304,6 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
     np.save(folder.path / "reward.npy", res.reward)
     np.save(folder.path / "policy.npy", policy)
     plot_mountaincar_maps(folder.path / "reward.png", res.reward, states, title=cfg.job)
-    expert = np.load(m.demos_path)["returns"]
     summary = {"true_return": float(returns.mean()), "true_return_std": float(returns.std()),
                "eval_episodes": int(m.eval_episodes), "expert_return": float(expert.mean()),
                "n_demos": int(raw.shape[0]), "model_s": model_s, "learn_s": learn_s, "eval_s": eval_s,

@@ -201,8 +201,6 @@ def _atomic_widths(problems: list[StripsProblem], widths: tuple[int, ...], budge
 
 def run_search(cfg: SearchJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
     """Solve every problem with breadth-first search (the optimum) and each planner; log a row per problem."""
-    if ctx.resume is not None:
-        raise ConfigError("--resume: search jobs run in minutes and do not resume; start a new run")
     problems = random_blocks_problems(cfg.domain.blocks, cfg.domain.problems, cfg.run.seed)
     results: dict[str, list[Outcome]] = {spec: [] for spec in cfg.search.planners}
     optima: list[float] = []

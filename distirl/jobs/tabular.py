@@ -144,14 +144,8 @@ def _optimum_keys(best: PolicyScore) -> dict[str, float]:
     return {"optimal_win_rate": best.win_rate, "optimal_expected_return": best.expected_return}
 
 
-def _no_resume(ctx: JobContext) -> None:
-    if ctx.resume is not None:
-        raise ConfigError("--resume: tabular jobs run in seconds and do not resume; start a new run")
-
-
 def run_learner(cfg: Any, folder: Any, ctx: JobContext, learner_cls: type) -> dict[str, Any]:
     """Train a sampled learner, scoring its greedy policy exactly every ``eval_every`` episodes."""
-    _no_resume(ctx)
     model = easy21_model(cfg.env.dealer_stick)
     best_result, best = optimum(model)
     learner = learner_cls(cfg.agent, dealer_stick=cfg.env.dealer_stick, seed=cfg.run.seed, chunk=cfg.train.chunk)
@@ -221,7 +215,6 @@ def plot_policy(path: Any, policy: np.ndarray, optimal: np.ndarray, *, title: st
 
 def run_dp(cfg: Easy21DPJob, folder: Any, ctx: JobContext) -> dict[str, Any]:
     """Policy or value iteration on the exact model, each iterate's greedy policy scored exactly."""
-    _no_resume(ctx)
     model = easy21_model(cfg.env.dealer_stick)
 
     def log(it: int, v: np.ndarray, policy: np.ndarray) -> None:

@@ -8,7 +8,17 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from distirl.config import DEFAULT_CONFIG, ConfigError, RunConfig, apply_overrides, build, load_yaml, to_dict
+from distirl.config import (
+    DEFAULT_CONFIG,
+    REPO_ROOT,
+    ConfigError,
+    RunConfig,
+    apply_overrides,
+    build,
+    load_yaml,
+    parse_override,
+    to_dict,
+)
 from distirl.jobs import JobContext, get_job
 from distirl.lifecycle import interruptible
 
@@ -63,31 +73,57 @@ def run_training(config: str | Path | None = None, overrides: Sequence[str] = ()
     """Train one job: ``config`` (default: :data:`~distirl.config.DEFAULT_CONFIG`) with ``overrides``, into a new
     run folder under ``out`` (default: the config's ``run.out``), or continue ``ctx.resume``'s folder from its
     config. Returns the run folder. ``summary.json`` says how the run ended (``status``: completed, failed, or
-    interrupted by SIGINT / SIGTERM, which then raise :class:`~distirl.lifecycle.Interrupted`)."""
+    interrupted by SIGINT / SIGTERM, which then raise :class:`~distirl.lifecycle.Interrupted`).
+
+    Every input error is a ConfigError raised before the run folder is touched: an empty ``--config`` or ``--out``,
+    a ``run.out`` that cannot hold run folders, a ``run.name`` that is not a plain folder name; with ``--resume``, a
+    job that does not resume (:attr:`~distirl.jobs.Job.resumable`), ``--out`` or a ``run.out``, ``run.name`` or
+    ``job`` override, and a checkpoint that does not fit the run's config (the job's ``check_resume``), all before
+    ``config.yaml`` is rewritten; a ConfigError the resumed job raises itself puts the previous ``config.yaml``
+    back."""
     from distirl.runs import RunFolder
 
     overrides = list(overrides)
-    if out is not None:
-        overrides.append(f"run.out={out}")
     if ctx.resume is not None:
-        if config is not None:
-            raise ConfigError("--resume continues a run from its own config.yaml: give no --config with it")
-        if not (ctx.resume / "config.yaml").is_file():
-            raise ConfigError(f"--resume {ctx.resume}: no config.yaml in that folder")
+        _check_resume_arguments(ctx.resume, config, out, overrides)
         config = ctx.resume / "config.yaml"
-    job, cfg = resolve_config(config or DEFAULT_CONFIG, overrides)
+    else:
+        if config is not None and not str(config).strip():
+            raise ConfigError("--config is empty: give a YAML file (or no --config for "
+                              f"{DEFAULT_CONFIG.relative_to(REPO_ROOT)})")
+        if out is not None:
+            if not str(out).strip():
+                raise ConfigError("--out is empty: give the folder run folders go into (or no --out for the "
+                                  "config's run.out)")
+            overrides.append(f"run.out={out}")
+    source = DEFAULT_CONFIG if config is None else config
+    job, cfg = resolve_config(source, overrides)
     if ctx.workers is not None and not job.workers:
         raise ConfigError(f"--workers: job '{cfg.job}' has no workers to set (it runs in one process)")
     run_cfg: RunConfig = cfg.run
-    folder = (RunFolder(ctx.resume) if ctx.resume is not None
-              else RunFolder.create(resolve_out(run_cfg.out), run_cfg.name, cfg.job))
+    if ctx.resume is not None:
+        if job.check_resume is None:
+            raise ConfigError(f"--resume {ctx.resume}: job '{cfg.job}' cannot resume (it keeps no state to continue "
+                              "from); start a new run")
+        job.check_resume(cfg, ctx.resume)           # the checkpoint fits the config, before anything is written
+        folder = RunFolder(ctx.resume)
+    else:
+        where = "--out" if out is not None else _origin("run.out", overrides, source)
+        if not run_cfg.out.strip():
+            raise ConfigError(f"{where} is empty: give the folder run folders go into")
+        _check_run_name(run_cfg.name, _origin("run.name", overrides, source))
+        folder = RunFolder.create(resolve_out(run_cfg.out), run_cfg.name, cfg.job, key=where)
+    config_path = folder.path / "config.yaml"
+    previous_config = config_path.read_bytes() if ctx.resume is not None else None
     folder.write_config(to_dict(cfg))
     try:
         with interruptible():
             summary = job.run(cfg, folder, ctx)
     except ConfigError:
         folder.close()
-        if ctx.resume is None and not folder.rows:      # an input error found before anything ran: no half-made folder
+        if ctx.resume is not None:                      # refused before it resumed: the run stays as it was
+            config_path.write_bytes(previous_config)
+        elif not folder.rows:       # an input error found before anything ran: no half-made folder
             shutil.rmtree(folder.path, ignore_errors=True)
         raise
     except BaseException as exc:
@@ -100,6 +136,51 @@ def run_training(config: str | Path | None = None, overrides: Sequence[str] = ()
     finally:
         folder.close()
     return folder.path
+
+
+RESUME_FIXED = {("run", "out"): "a resumed run stays in its folder",
+                ("run", "name"): "a resumed run keeps its folder's name",
+                ("job",): "a run resumes as the job it is"}
+"""Config keys ``--set`` cannot change on ``--resume``, and why."""
+
+
+def _check_resume_arguments(resume: Path, config: str | Path | None, out: str | Path | None,
+                            overrides: Sequence[str]) -> None:
+    """A ConfigError for what ``--resume`` cannot take: a config, ``--out``, an override of ``run.out``, ``run.name``
+    or ``job`` (a resumed run continues its folder and its job), or a folder without ``config.yaml``."""
+    if config is not None:
+        raise ConfigError("--resume continues a run from its own config.yaml: give no --config with it")
+    if out is not None:
+        raise ConfigError(f"--resume {resume}: give no --out with it: a resumed run stays in its folder")
+    for text in overrides:
+        path, value = parse_override(text)
+        keys = [tuple(path)]
+        if path == ["run"] and isinstance(value, dict):           # --set 'run={out: x}'
+            keys = [("run", k) for k in value]
+        for key in keys:
+            if key in RESUME_FIXED:
+                raise ConfigError(f"--resume {resume}: --set {text} cannot change '{'.'.join(key)}': "
+                                  f"{RESUME_FIXED[key]}")
+    if not (resume / "config.yaml").is_file():
+        raise ConfigError(f"--resume {resume}: no config.yaml in that folder")
+
+
+def _origin(key: str, overrides: Sequence[str], source: str | Path) -> str:
+    """Where ``key``'s value came from, for an error: the last ``--set`` that sets it, else the config file."""
+    for text in reversed(overrides):
+        if text.split("=", 1)[0].strip() == key:
+            return f"--set {text}"
+    return f"key '{key}' in {source}"
+
+
+def _check_run_name(name: str, where: str) -> None:
+    """A ConfigError naming ``where`` (run.name's origin) unless the name is empty (``<job>-<timestamp>``) or a plain
+    folder name: no path separator, not ``.`` or ``..``, which would put the run folder outside ``run.out``."""
+    if not name:
+        return
+    if name.strip() in (".", "..") or any(c in name for c in ("/", "\\", "\0")):
+        raise ConfigError(f"{where}: run.name {name!r} is not a plain folder name (no '/' or '\\', not '.' or "
+                          "'..'): the run folder goes directly under run.out")
 
 
 def sweep(file: str | Path, *, address: str | None = None, out: str | None = None, name: str | None = None,

@@ -12,7 +12,7 @@ import torch
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, spaces_of
 from distirl.hardware import keep_heap
-from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
+from distirl.nets.checkpoint import CheckpointError, check_keys, checkpoint_bytes, load_checkpoint
 from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import DeterministicActor, PolicyKind, SquashedGaussianActor
@@ -206,22 +206,44 @@ class OffPolicyLearner:
         architecture is a ValueError naming ``source`` or the parameter."""
         self.load_state_tree(load_checkpoint(data, source), source)
 
+    @staticmethod
+    def check_state_tree(ckpt: Any, source: str = "checkpoint", *, algorithm: str,
+                         reward_learner: bool | None = None) -> None:
+        """A :class:`~distirl.nets.checkpoint.CheckpointError` (a ValueError) naming ``source`` and the key unless
+        ``ckpt`` has the sections and counters of :meth:`state_tree` with their types, is a checkpoint of the
+        off-policy ``algorithm`` (sac, td3) and, where ``reward_learner`` says whether this learner has one, holds a
+        reward learner's state exactly when it does."""
+        if not isinstance(ckpt, dict) or algorithm not in ckpt:
+            held = ""
+            if isinstance(ckpt, dict):
+                other = [k for k in OFF_POLICY if k in ckpt]
+                if other:
+                    held = f": it holds a {other[0]} learner's state (key '{other[0]}')"
+                elif "optimizer" in ckpt:
+                    held = ": it is an on-policy learner's (key 'optimizer')"
+            raise CheckpointError(f"{source}: not a checkpoint of an off-policy ({algorithm}) learner{held}")
+        check_keys(ckpt, {"weights": dict, algorithm: dict, "version": int, "env_steps": int, "trained_steps": int,
+                          "episodes": int, "gradient_steps": int, "owed": float, "rng": dict}, source,
+                   optional={"nonfinite_updates": int, "replay": dict, "architecture": dict, "reward_learner": dict})
+        Learner.check_reward_learner_state(ckpt, source, reward_learner)
+
     def load_state_tree(self, ckpt: dict[str, Any], source: str = "checkpoint") -> None:
-        """Restore a checkpoint tree that :func:`~distirl.nets.checkpoint.load_checkpoint` read."""
+        """Restore a checkpoint tree that :func:`~distirl.nets.checkpoint.load_checkpoint` read; a
+        :class:`~distirl.nets.checkpoint.CheckpointError` naming ``source`` and the key when it is not one of this
+        learner's (:meth:`check_state_tree`, the actor's architecture)."""
         algorithm = self.config.algorithm
-        if algorithm not in ckpt:
-            raise ValueError(f"{source}: not a checkpoint of an off-policy ({algorithm}) learner")
-        self.policy.set_weights(ckpt["weights"])
-        self.algorithm.load_state(ckpt[algorithm])
+        self.check_state_tree(ckpt, source, algorithm=algorithm, reward_learner=self.reward_learner is not None)
+        Learner.restore_section(source, "weights", self.policy.set_weights, ckpt)
+        Learner.restore_section(source, algorithm, self.algorithm.load_state, ckpt)
         for key in ("version", "env_steps", "trained_steps", "episodes", "gradient_steps"):
             setattr(self, key, int(ckpt[key]))
         self._owed = float(ckpt["owed"])
         self.guard.count = int(ckpt.get("nonfinite_updates", 0))       # older checkpoints lack it
-        self.rng.bit_generator.state = ckpt["rng"]
+        Learner.restore_section(source, "rng", lambda state: setattr(self.rng.bit_generator, "state", state), ckpt)
         if "replay" in ckpt:
-            self.buffer.load_state(ckpt["replay"])
-        if self.reward_learner is not None and "reward_learner" in ckpt:
-            self.reward_learner.load_state(ckpt["reward_learner"])
+            Learner.restore_section(source, "replay", self.buffer.load_state, ckpt)
+        if self.reward_learner is not None:
+            Learner.restore_section(source, "reward_learner", self.reward_learner.load_state, ckpt)
 
 
 def make_learner(**kwargs: Any) -> Learner | OffPolicyLearner:
