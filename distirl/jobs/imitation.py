@@ -18,7 +18,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from distirl.actors.runner import RLJobConfig, check_resume_checkpoint, run_rl_job
+from distirl.actors.resume import check_resume_checkpoint
+from distirl.actors.runner import RLJobConfig, run_rl_job
 from distirl.config import REPO_ROOT, ConfigError, RunConfig
 from distirl.data.demos import (
     MINARI_PREFIX,

@@ -1,5 +1,6 @@
 """Policy-optimisation jobs on the actor-learner spine."""
-from distirl.actors.runner import RLJobConfig, check_resume_checkpoint, run_rl_job
+from distirl.actors.resume import check_resume_checkpoint
+from distirl.actors.runner import RLJobConfig, run_rl_job
 from distirl.jobs import Job
 
 JOBS = {name: Job(config_cls=RLJobConfig, run=run_rl_job, workers="workers.num_workers",

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import io
 import pickle
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -102,3 +102,28 @@ def check_keys(tree: Any, required: Mapping[str, type | tuple[type, ...]], sourc
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def restore_section(source: str, key: str, restore: Callable[[Any], Any], ckpt: dict[str, Any]) -> None:
+    """``restore(ckpt[key])``; a section that does not fit (a missing entry, a shape or type that differs) is a
+    :class:`~distirl.nets.checkpoint.CheckpointError` naming ``source`` and ``key``."""
+    try:
+        restore(ckpt[key])
+    except KeyError as exc:
+        raise CheckpointError(f"{source}: key '{key}' does not fit this learner: it lacks the entry {exc}") \
+            from None
+    except (ValueError, RuntimeError, TypeError, IndexError, AttributeError) as exc:
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise CheckpointError(f"{source}: key '{key}' does not fit this learner: {text[:300]}") from None
+
+
+def check_reward_learner_state(ckpt: dict[str, Any], source: str, expected: bool | None) -> None:
+    """A :class:`~distirl.nets.checkpoint.CheckpointError` when ``ckpt`` holds a reward learner's state (key
+    ``reward_learner``) and ``expected`` is False, or lacks one and it is True (None: either)."""
+    if expected is None or expected == ("reward_learner" in ckpt):
+        return
+    if expected:
+        raise CheckpointError(f"{source}: key 'reward_learner' is missing: a checkpoint of a plain RL job, without "
+                              "the reward learner (discriminator) this imitation job trains")
+    raise CheckpointError(f"{source}: a checkpoint of an imitation job (it holds a reward learner's state, key "
+                          "'reward_learner'), not of a plain RL job")

@@ -16,7 +16,14 @@ import torch
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, as_float32, make_env, spaces_of
 from distirl.hardware import keep_heap
-from distirl.nets.checkpoint import CheckpointError, check_keys, checkpoint_bytes, load_checkpoint
+from distirl.nets.checkpoint import (
+    CheckpointError,
+    check_keys,
+    check_reward_learner_state,
+    checkpoint_bytes,
+    load_checkpoint,
+    restore_section,
+)
 from distirl.nets.collective import Collective, Solo, gather_rows
 from distirl.nets.device import check_device_name, resolve_device, to_numpy
 from distirl.nets.policy import ActorCritic, PolicyConfig
@@ -422,44 +429,19 @@ class Learner:
         if off_policy:
             raise CheckpointError(f"{source}: a checkpoint of an off-policy ({off_policy[0]}) learner (key "
                                   f"'{off_policy[0]}'), not of an on-policy one")
-        Learner.check_reward_learner_state(ckpt, source, reward_learner)
+        check_reward_learner_state(ckpt, source, reward_learner)
 
     def load_state_tree(self, ckpt: dict[str, Any], source: str = "checkpoint") -> None:
         """Restore a checkpoint tree that :func:`~distirl.nets.checkpoint.load_checkpoint` read; a
         :class:`~distirl.nets.checkpoint.CheckpointError` naming ``source`` and the key when it is not one of this
         learner's (:meth:`check_state_tree`, the policy's architecture)."""
         self.check_state_tree(ckpt, source, reward_learner=self.reward_learner is not None)
-        Learner.restore_section(source, "weights", self.policy.set_weights, ckpt)
-        Learner.restore_section(source, "optimizer", self.algorithm.optimizer.load_state_dict, ckpt)
+        restore_section(source, "weights", self.policy.set_weights, ckpt)
+        restore_section(source, "optimizer", self.algorithm.optimizer.load_state_dict, ckpt)
         for key in ("version", "env_steps", "trained_steps", "episodes", "dropped_stale"):
             setattr(self, key, int(ckpt[key]))
         self.guard.count = int(ckpt.get("nonfinite_updates", 0))       # older checkpoints lack it
         if "algorithm_rng" in ckpt and getattr(self.algorithm, "rng", None) is not None:
             self.algorithm.rng.bit_generator.state = ckpt["algorithm_rng"]
         if self.reward_learner is not None:
-            Learner.restore_section(source, "reward_learner", self.reward_learner.load_state, ckpt)
-
-    @staticmethod
-    def restore_section(source: str, key: str, restore: Callable[[Any], Any], ckpt: dict[str, Any]) -> None:
-        """``restore(ckpt[key])``; a section that does not fit (a missing entry, a shape or type that differs) is a
-        :class:`~distirl.nets.checkpoint.CheckpointError` naming ``source`` and ``key``."""
-        try:
-            restore(ckpt[key])
-        except KeyError as exc:
-            raise CheckpointError(f"{source}: key '{key}' does not fit this learner: it lacks the entry {exc}") \
-                from None
-        except (ValueError, RuntimeError, TypeError, IndexError, AttributeError) as exc:
-            text = " ".join(str(exc).split()) or type(exc).__name__
-            raise CheckpointError(f"{source}: key '{key}' does not fit this learner: {text[:300]}") from None
-
-    @staticmethod
-    def check_reward_learner_state(ckpt: dict[str, Any], source: str, expected: bool | None) -> None:
-        """A :class:`~distirl.nets.checkpoint.CheckpointError` when ``ckpt`` holds a reward learner's state (key
-        ``reward_learner``) and ``expected`` is False, or lacks one and it is True (None: either)."""
-        if expected is None or expected == ("reward_learner" in ckpt):
-            return
-        if expected:
-            raise CheckpointError(f"{source}: key 'reward_learner' is missing: a checkpoint of a plain RL job, without "
-                                  "the reward learner (discriminator) this imitation job trains")
-        raise CheckpointError(f"{source}: a checkpoint of an imitation job (it holds a reward learner's state, key "
-                              "'reward_learner'), not of a plain RL job")
+            restore_section(source, "reward_learner", self.reward_learner.load_state, ckpt)

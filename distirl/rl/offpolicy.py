@@ -12,7 +12,14 @@ import torch
 from distirl.data.demos import Transitions
 from distirl.envs.make import EnvConfig, spaces_of
 from distirl.hardware import keep_heap
-from distirl.nets.checkpoint import CheckpointError, check_keys, checkpoint_bytes, load_checkpoint
+from distirl.nets.checkpoint import (
+    CheckpointError,
+    check_keys,
+    check_reward_learner_state,
+    checkpoint_bytes,
+    load_checkpoint,
+    restore_section,
+)
 from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import DeterministicActor, PolicyKind, SquashedGaussianActor
@@ -225,7 +232,7 @@ class OffPolicyLearner:
         check_keys(ckpt, {"weights": dict, algorithm: dict, "version": int, "env_steps": int, "trained_steps": int,
                           "episodes": int, "gradient_steps": int, "owed": float, "rng": dict}, source,
                    optional={"nonfinite_updates": int, "replay": dict, "architecture": dict, "reward_learner": dict})
-        Learner.check_reward_learner_state(ckpt, source, reward_learner)
+        check_reward_learner_state(ckpt, source, reward_learner)
 
     def load_state_tree(self, ckpt: dict[str, Any], source: str = "checkpoint") -> None:
         """Restore a checkpoint tree that :func:`~distirl.nets.checkpoint.load_checkpoint` read; a
@@ -233,17 +240,17 @@ class OffPolicyLearner:
         learner's (:meth:`check_state_tree`, the actor's architecture)."""
         algorithm = self.config.algorithm
         self.check_state_tree(ckpt, source, algorithm=algorithm, reward_learner=self.reward_learner is not None)
-        Learner.restore_section(source, "weights", self.policy.set_weights, ckpt)
-        Learner.restore_section(source, algorithm, self.algorithm.load_state, ckpt)
+        restore_section(source, "weights", self.policy.set_weights, ckpt)
+        restore_section(source, algorithm, self.algorithm.load_state, ckpt)
         for key in ("version", "env_steps", "trained_steps", "episodes", "gradient_steps"):
             setattr(self, key, int(ckpt[key]))
         self._owed = float(ckpt["owed"])
         self.guard.count = int(ckpt.get("nonfinite_updates", 0))       # older checkpoints lack it
-        Learner.restore_section(source, "rng", lambda state: setattr(self.rng.bit_generator, "state", state), ckpt)
+        restore_section(source, "rng", lambda state: setattr(self.rng.bit_generator, "state", state), ckpt)
         if "replay" in ckpt:
-            Learner.restore_section(source, "replay", self.buffer.load_state, ckpt)
+            restore_section(source, "replay", self.buffer.load_state, ckpt)
         if self.reward_learner is not None:
-            Learner.restore_section(source, "reward_learner", self.reward_learner.load_state, ckpt)
+            restore_section(source, "reward_learner", self.reward_learner.load_state, ckpt)
 
 
 def make_learner(**kwargs: Any) -> Learner | OffPolicyLearner:
