@@ -12,7 +12,8 @@ import yaml
 
 from distirl.cli import main
 from distirl.config import ConfigError, to_dict
-from distirl.data.demos import DemoError, from_trajectories, load_demos, read_imitation, save_demos
+from distirl.data.demos import DemoError, from_trajectories, load_demos, save_demos
+from distirl.data.imitation_io import read_imitation
 from distirl.envs.make import EnvConfig, spaces_of
 from distirl.jobs.training import resolve_config
 
