@@ -11,7 +11,8 @@ import pytest
 import yaml
 
 from distirl.actors import sweep as sweep_mod
-from distirl.actors.sweep import REPORTED_KEYS, SweepConfig, reports
+from distirl.actors.sweep import SweepConfig
+from distirl.actors.sweep_metrics import REPORTED_KEYS, reports
 from distirl.actors.sweep_report import write_report
 from distirl.config import REPO_ROOT, ConfigError
 from distirl.jobs import JOB_MODULES, JobContext
