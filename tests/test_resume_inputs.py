@@ -124,7 +124,7 @@ def test_a_checkpoint_of_another_env_is_refused_naming_the_file_and_the_summary_
 
 @pytest.mark.parametrize("sets,out,match", [
     ((), "elsewhere", "give no --out"),
-    (("run.out=/tmp/elsewhere",), None, "cannot change 'run.out'"),
+    (("run.out=/srv/elsewhere",), None, "cannot change 'run.out'"),
     (("run.name=other",), None, "cannot change 'run.name'"),
     (("run={name: other}",), None, "cannot change 'run.name'"),
     (("job=trpo",), None, "cannot change 'job'"),
@@ -269,12 +269,12 @@ def test_an_empty_run_out_and_an_empty_config_are_refused(tmp_path, monkeypatch)
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("name", ["../../x", "/tmp/distirl-abs", "..", ".", "a/b", "a\\b"])
+@pytest.mark.parametrize("name", ["../../x", "/srv/distirl-abs", "..", ".", "a/b", "a\\b"])
 def test_run_name_must_be_a_plain_folder_name(tmp_path, name):
     out = tmp_path / "a" / "b"
     rc, err = cli("--config", CARTPOLE, "--out", str(out), "--set", f"run.name={name}")
     assert rc == 2 and f"--set run.name={name}: run.name {name!r} is not a plain folder name" in err
-    assert list(tmp_path.iterdir()) == [] and not Path("/tmp/distirl-abs").exists()
+    assert list(tmp_path.iterdir()) == [] and not Path("/srv/distirl-abs").exists()
 
 
 def test_an_empty_resume_is_refused(tmp_path, monkeypatch):
