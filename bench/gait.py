@@ -30,7 +30,7 @@ from distirl.data.demos import Transitions
 from distirl.envs.make import as_float32, make_env
 from distirl.jobs.imitation import checkpoint_policy, load_job_demos, reward_learner_factory
 from distirl.nets.checkpoint import load_checkpoint
-from distirl.rl.learner import play_episodes
+from distirl.rl.evaluation import play_episodes
 
 FORWARD_TASKS = ("Hopper", "Walker2d", "HalfCheetah")
 """Env families whose observation holds the torso's x velocity at column ``nq - 1``."""
@@ -48,7 +48,7 @@ def forward_velocity_column(env: Any, env_id: str) -> int:
 def episode_rows(policy: Any, env: Any, column: int, *, episodes: int, first_seed: int,
                  steps: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]] | None = None) -> list[dict[str, float]]:
     """Return, length and mean forward velocity of the deterministic episodes that training's evaluation plays
-    (:func:`~distirl.rl.learner.play_episodes`), episode i seeded ``first_seed + i``; each step's ``(obs, action,
+    (:func:`~distirl.rl.evaluation.play_episodes`), episode i seeded ``first_seed + i``; each step's ``(obs, action,
     next_obs, terminated)`` is appended to ``steps`` when given."""
     seen: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]] = [] if steps is None else steps
     start = len(seen)

@@ -3,7 +3,7 @@
 ``python -m bench.sac_baseline --config configs/sac_hopper.yaml --seed 0`` trains SB3's SAC with the config's
 learning rate, discount, Polyak rate, batch, buffer, warm-up, replay ratio, network widths, temperature and step
 budget; every ``learner.train_batch_size * eval.every_updates`` steps it plays the config's evaluation episodes
-(same seeds, deterministic actions, :func:`distirl.rl.learner.evaluate_policy`). Writes
+(same seeds, deterministic actions, :func:`distirl.rl.evaluation.evaluate_policy`). Writes
 ``<run.out>/<run.name>-sb3-s<seed>/curve.csv`` (a row per evaluation, as they happen) and prints a JSON summary
 (steps to ``--target``, wall time). Every ``learner.train_batch_size * run.checkpoint_every`` steps it also writes
 the model's weights, optimisers, temperature and replay buffer (``state-<step>.pt`` holding tensors only, and
@@ -26,7 +26,7 @@ import numpy as np
 from distirl.config import ConfigError
 from distirl.hardware import cpu_info
 from distirl.jobs.training import resolve_config
-from distirl.rl.learner import evaluate_policy
+from distirl.rl.evaluation import evaluate_policy
 from distirl.runs import read_rows
 
 

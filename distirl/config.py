@@ -8,7 +8,7 @@ allowed keys or values.
 Floats must be finite: NaN, +inf and -inf (``.nan``, ``.inf``, and strings such as ``nan`` or ``1e400``
 that ``float()`` reads) are refused for every ``float`` field, except that a field accepts the one
 non-finite value it declares as its own default. That is the opt-in: ``target_return: float =
-float("inf")`` (:class:`~distirl.rl.learner.EvalConfig`, "never stop early", the only such field) accepts
+float("inf")`` (:class:`~distirl.rl.evaluation.EvalConfig`, "never stop early", the only such field) accepts
 ``.inf`` and nothing else non-finite, so that every ``config.yaml`` a run folder writes loads back. NaN is
 never accepted (it is no default's value: NaN != NaN).
 

@@ -10,7 +10,7 @@ import ray
 from distirl.envs.make import EnvConfig, spaces_of
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import PolicyKind, make_policy
-from distirl.rl.learner import EvalConfig, evaluate_policy
+from distirl.rl.evaluation import EvalConfig, evaluate_policy
 
 
 @ray.remote

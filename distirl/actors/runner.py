@@ -19,7 +19,8 @@ from distirl.nets.checkpoint import CheckpointError
 from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
 from distirl.rl.admission import FragmentSpec
-from distirl.rl.learner import EvalConfig, LearnerConfig
+from distirl.rl.evaluation import EvalConfig
+from distirl.rl.learner import LearnerConfig
 from distirl.rl.offpolicy import OFF_POLICY, policy_kind
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.reinforce import ReinforceConfig

@@ -45,7 +45,7 @@ from distirl.jobs import Job
 from distirl.nets.checkpoint import load_checkpoint
 from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.nets.squashed import PolicyKind, make_policy
-from distirl.rl.learner import EvalConfig
+from distirl.rl.evaluation import EvalConfig
 from distirl.rl.offpolicy import OFF_POLICY, policy_kind
 from distirl.runs import evaluations
 

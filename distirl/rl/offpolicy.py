@@ -23,7 +23,8 @@ from distirl.nets.checkpoint import (
 from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import DeterministicActor, PolicyKind, SquashedGaussianActor
-from distirl.rl.learner import EvalConfig, Learner, LearnerConfig, RewardLearner, evaluate_policy, reward_transitions
+from distirl.rl.evaluation import EvalConfig, evaluate_policy
+from distirl.rl.learner import Learner, LearnerConfig, RewardLearner, reward_transitions
 from distirl.rl.offpolicy_config import OffPolicyConfig, halved_lr
 from distirl.rl.replay import FIELDS, ReplayBuffer
 from distirl.rl.rollback import StatePart, UpdateGuard, tree_finite
