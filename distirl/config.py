@@ -139,27 +139,33 @@ def _convert(value: Any, tp: Any, key: str, source: str, nonfinite: frozenset[fl
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
         return value
     if tp is float:
-        number = value
-        if isinstance(value, str):  # PyYAML reads 1e-3 (no dot) as a string
-            try:
-                number = float(value)
-            except ValueError:
-                pass
-        if isinstance(number, bool) or not isinstance(number, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        try:
-            number = float(number)
-        except OverflowError:                       # an int with hundreds of digits
-            number = math.inf
-        if not math.isfinite(number) and number not in nonfinite:
-            also = f" (or {', '.join(map(str, sorted(nonfinite)))})" if nonfinite else ""
-            raise ConfigError(f"{where}: expected a finite number{also}, got {value!r}")
-        return number
+        return finite_number(value, where, nonfinite)
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
         return value
     raise ConfigError(f"{where}: unsupported annotation {tp!r}")
+
+
+def finite_number(value: Any, where: str, nonfinite: frozenset[float] = frozenset()) -> float:
+    """``value`` (a number, or a string ``float`` reads: PyYAML reads 1e-3, without a dot, as one) as a float; a
+    ConfigError naming ``where`` unless it is finite or one of ``nonfinite``."""
+    number = value
+    if isinstance(value, str):
+        try:
+            number = float(value)
+        except ValueError:
+            pass
+    if isinstance(number, bool) or not isinstance(number, (int, float)):
+        raise ConfigError(f"{where}: expected a number, got {value!r}")
+    try:
+        number = float(number)
+    except OverflowError:                       # an int with hundreds of digits
+        number = math.inf
+    if not math.isfinite(number) and number not in nonfinite:
+        also = f" (or {', '.join(map(str, sorted(nonfinite)))})" if nonfinite else ""
+        raise ConfigError(f"{where}: expected a finite number{also}, got {value!r}")
+    return number
 
 
 def _nonfinite_default(f: dataclasses.Field[Any]) -> frozenset[float]:

@@ -27,6 +27,24 @@ class Rejection(ValueError):
         self.reason = reason
 
 
+def check_origin(error: type[Rejection], what: str, *, actor_id: int, num_actors: int, sender: int | None,
+                 version: int, own_version: int, seq: int, last_seq: int | None, actor: str = "actor",
+                 receiver: str = "receiver") -> None:
+    """Raise ``error`` unless a message's header is admissible where it arrives: a known actor id (``0 ..
+    num_actors - 1``) that is the authenticated ``sender``'s own (None: not authenticated), a policy ``version``
+    not ahead of the receiver's ``own_version``, and a ``seq`` above the actor's ``last_seq``. ``what`` names the
+    message ("a fragment", "an episode"), ``actor`` its senders ("actor", "worker") and ``receiver`` the side that
+    checks ("learner", "driver") in the reasons."""
+    if not 0 <= actor_id < num_actors:
+        raise error("unknown_actor", f"actor id {actor_id}, known 0..{num_actors - 1}")
+    if sender is not None and sender != actor_id:
+        raise error("impersonation", f"sender {sender} sent {what} of {actor} {actor_id}")
+    if version > own_version:
+        raise error("future_version", f"policy version {version} is ahead of the {receiver}'s {own_version}")
+    if last_seq is not None and seq <= last_seq:
+        raise error("replayed_seq", f"{actor} {actor_id}: seq {seq} after {last_seq}")
+
+
 class RejectionCounter(Counter):
     """Rejections counted by reason; the first of each reason is logged (as ``rejected <what> (...)``)."""
 

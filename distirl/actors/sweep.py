@@ -28,7 +28,7 @@ import yaml
 
 from distirl.actors.sweep_metrics import REPORTED_KEYS, reports
 from distirl.actors.sweep_report import is_grid, override_text, write_report
-from distirl.config import REPO_ROOT, ConfigError, build, load_yaml, to_dict
+from distirl.config import REPO_ROOT, ConfigError, build, finite_number, load_yaml, to_dict
 
 TrainFn = Callable[..., Path]
 """``train(config, overrides, out=folder) -> run folder`` (the jobs layer's ``run_training``)."""
@@ -101,20 +101,12 @@ class SweepConfig:
 
 def _number(where: str, value: Any, *, integer: bool = False) -> int | float:
     """A distribution's argument as a finite number (an int for ``integer``); a ConfigError naming ``where``."""
-    if isinstance(value, str):      # PyYAML reads 1e-3 (no dot) as a string
-        try:
-            value = float(value)
-        except ValueError:
-            pass
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{where}: expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+    number = finite_number(value, where)
     if integer:
-        if isinstance(value, float) and not value.is_integer():
+        if not number.is_integer():
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        return int(value)
-    return value
+        return value if isinstance(value, int) else int(number)     # an int as given: no float rounding
+    return value if isinstance(value, (int, float)) else number
 
 
 def _check_spec(key: str, spec: Any) -> Any:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from distirl.planning.loop import Episode
-from distirl.types import Rejection, RejectionCounter
+from distirl.types import Rejection, RejectionCounter, check_origin
 
 log = logging.getLogger(__name__)
 _F32_MAX = float(np.finfo(np.float32).max)
@@ -100,15 +100,9 @@ def check_episode(r: ReceivedEpisode, spec: EpisodeSpec, driver_version: int, la
     admitted sequence number of its worker, the authenticated ``sender`` (None: unauthenticated transport) and the
     seeds ``owed`` by that worker (assigned to it and not received yet)."""
     ep = r.episode
-    if not 0 <= r.actor_id < spec.num_workers:
-        raise RejectedEpisode("unknown_actor", f"actor id {r.actor_id}, known 0..{spec.num_workers - 1}")
-    if sender is not None and sender != r.actor_id:
-        raise RejectedEpisode("impersonation", f"sender {sender} sent an episode of worker {r.actor_id}")
-    if r.policy_version > driver_version:
-        raise RejectedEpisode("future_version", f"policy version {r.policy_version} is ahead of the driver's "
-                                                f"{driver_version}")
-    if last_seq is not None and r.seq <= last_seq:
-        raise RejectedEpisode("replayed_seq", f"worker {r.actor_id}: seq {r.seq} after {last_seq}")
+    check_origin(RejectedEpisode, "an episode", actor_id=r.actor_id, num_actors=spec.num_workers, sender=sender,
+                 version=r.policy_version, own_version=driver_version, seq=r.seq, last_seq=last_seq,
+                 actor="worker", receiver="driver")
     if ep.obs.shape[1] != spec.obs_dim or ep.actions.shape[1] != spec.act_dim:
         raise RejectedEpisode("bad_shape", f"observations {ep.obs.shape[1]} and actions {ep.actions.shape[1]} wide, "
                                            f"the spaces' {spec.obs_dim} and {spec.act_dim}")

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from distirl.types import Fragment, Rejection, RejectionCounter
+from distirl.types import Fragment, Rejection, RejectionCounter, check_origin
 
 log = logging.getLogger(__name__)
 
@@ -85,15 +85,9 @@ def check_fragment(f: Fragment, spec: FragmentSpec, learner_version: int, last_s
                    sender: int | None = None) -> None:
     """Raise :class:`RejectedFragment` unless ``f`` is admissible for ``spec`` at ``learner_version``, given the
     last admitted sequence number of its actor and, where the transport authenticated it, the ``sender``."""
-    if not 0 <= f.actor_id < spec.num_actors:
-        raise RejectedFragment("unknown_actor", f"actor id {f.actor_id}, known 0..{spec.num_actors - 1}")
-    if sender is not None and sender != f.actor_id:
-        raise RejectedFragment("impersonation", f"sender {sender} sent a fragment of actor {f.actor_id}")
-    if f.policy_version > learner_version:
-        raise RejectedFragment("future_version", f"policy version {f.policy_version} is ahead of the learner's "
-                                                 f"{learner_version}")
-    if last_seq is not None and f.seq <= last_seq:
-        raise RejectedFragment("replayed_seq", f"actor {f.actor_id}: seq {f.seq} after {last_seq}")
+    check_origin(RejectedFragment, "a fragment", actor_id=f.actor_id, num_actors=spec.num_actors, sender=sender,
+                 version=f.policy_version, own_version=learner_version, seq=f.seq, last_seq=last_seq,
+                 receiver="learner")
     want = (spec.fragment_length, spec.num_envs)
     if f.rewards.shape != want:
         raise RejectedFragment("bad_shape", f"fragment of {f.rewards.shape} steps x envs, configured {want}")

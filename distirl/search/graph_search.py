@@ -61,14 +61,14 @@ def _result(problem: StripsProblem, plan: tuple[int, ...] | None, expanded: int,
     return SearchResult(plan, cost, expanded, generated, width)
 
 
-def breadth_first(problem: StripsProblem, *, max_expansions: int = 1_000_000) -> SearchResult:
-    """Breadth-first graph search with the goal test at generation: the fewest operators (optimal for unit
-    costs)."""
+def _breadth_first(problem: StripsProblem, start: State, done: Callable[[State], bool],
+                   keep: Callable[[State], bool], max_expansions: int, width: int | None = None) -> SearchResult:
+    """Breadth-first graph search from ``start`` with the goal test ``done`` at generation; a new non-goal state is
+    queued only where ``keep`` says so (IW's novelty pruning; always, for plain breadth-first search)."""
     _check_budget(max_expansions)
-    start = problem.init
     parent: dict[State, tuple[State, int] | None] = {start: None}
-    if problem.is_goal(start):
-        return _result(problem, (), 0, 0)
+    if done(start):
+        return _result(problem, (), 0, 0, width)
     queue, expanded, generated = deque([start]), 0, 0
     while queue and expanded < max_expansions:
         state = queue.popleft()
@@ -77,11 +77,19 @@ def breadth_first(problem: StripsProblem, *, max_expansions: int = 1_000_000) ->
             generated += 1
             if nxt in parent:
                 continue
-            parent[nxt] = (state, op)
-            if problem.is_goal(nxt):
-                return _result(problem, _plan(parent, nxt), expanded, generated)
-            queue.append(nxt)
-    return _result(problem, None, expanded, generated)
+            if done(nxt):
+                parent[nxt] = (state, op)
+                return _result(problem, _plan(parent, nxt), expanded, generated, width)
+            if keep(nxt):
+                parent[nxt] = (state, op)
+                queue.append(nxt)
+    return _result(problem, None, expanded, generated, width)
+
+
+def breadth_first(problem: StripsProblem, *, max_expansions: int = 1_000_000) -> SearchResult:
+    """Breadth-first graph search with the goal test at generation: the fewest operators (optimal for unit
+    costs)."""
+    return _breadth_first(problem, problem.init, problem.is_goal, lambda s: True, max_expansions)
 
 
 def best_first(problem: StripsProblem, h: Heuristic, *, weight_g: float, weight_h: float,
@@ -161,31 +169,18 @@ def iw(problem: StripsProblem, k: int, *, max_expansions: int = 1_000_000, start
        reached: Callable[[State], bool] | None = None) -> SearchResult:
     """IW(k): breadth-first search that prunes every generated state of novelty above ``k``; from ``start`` (the
     initial state if None) to a state where ``reached`` holds (a goal state if None)."""
-    _check_budget(max_expansions)
     table = NoveltyTable(k)
     start = problem.init if start is None else start
-    done = problem.is_goal if reached is None else reached
-    parent: dict[State, tuple[State, int] | None] = {start: None}
-    if done(start):
-        return _result(problem, (), 0, 0, k)
     table.add(start)
-    queue, expanded, generated = deque([start]), 0, 0
-    while queue and expanded < max_expansions:
-        state = queue.popleft()
-        expanded += 1
-        for op, nxt, _ in problem.successors(state):
-            generated += 1
-            if nxt in parent:
-                continue
-            if done(nxt):
-                parent[nxt] = (state, op)
-                return _result(problem, _plan(parent, nxt), expanded, generated, k)
-            if table.novelty(nxt) > k:
-                continue
-            table.add(nxt)
-            parent[nxt] = (state, op)
-            queue.append(nxt)
-    return _result(problem, None, expanded, generated, k)
+
+    def novel(state: State) -> bool:
+        if table.novelty(state) > k:
+            return False
+        table.add(state)
+        return True
+
+    return _breadth_first(problem, start, problem.is_goal if reached is None else reached, novel, max_expansions,
+                          width=k)
 
 
 def iterative_width(problem: StripsProblem, max_width: int, *, max_expansions: int = 1_000_000) -> SearchResult:
