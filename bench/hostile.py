@@ -5,7 +5,8 @@ pushes real fragments and thousands more open connections that offer no keys (a 
 holding the keys (a compromised worker) pushes malformed messages (random bytes, truncated and cut frames, extra
 frames, 200 empty frames more, bit-flipped headers of real fragments, a 2^39-element shape, an empty array of
 dims 2^39 x 2^39 x 0, dtype ``object``, deeply nested headers) and (c) well-formed poisoned fragments (NaN / inf
-rewards, rewards of 3e38, NaN observations, observation width 7, policy version 2^40, actor id 999). Reports what
+rewards, rewards of 3e38, NaN observations, observation width 7, policy version 2^40, actor id 999, and
+log-probabilities of -1e3 at the learner's current version, which would overflow PPO's ratio). Reports what
 was refused, rejected by reason and admitted, whether training went on, and the evaluation at the end beside an
 undisturbed run of the same config, seed and number of updates, measured in the same process. The last line is
 one JSON object.
@@ -66,9 +67,9 @@ def malformed(frames: list[bytes], rng: np.random.Generator, i: int) -> list[byt
     return frames + [b""] * 200                          # far more frames than any message may have
 
 
-def poisoned(f, i: int):
-    """The i-th well-formed poisoned fragment."""
-    kind, seq = i % 7, 10 ** 7 + i
+def poisoned(f, i: int, version: int):
+    """The i-th well-formed poisoned fragment; ``version``: the learner's policy version as last seen."""
+    kind, seq = i % 8, 10 ** 7 + i
     if kind == 0:
         return dataclasses.replace(f, rewards=np.full_like(f.rewards, np.nan), seq=seq)
     if kind == 1:
@@ -82,6 +83,8 @@ def poisoned(f, i: int):
         return dataclasses.replace(f, policy_version=2 ** 40, seq=seq)
     if kind == 5:
         return dataclasses.replace(f, rewards=np.full_like(f.rewards, 3e38), seq=seq)    # finite, yet overflows
+    if kind == 6:                   # a version the learner holds, so the fragment reaches the log-prob audit
+        return dataclasses.replace(f, log_probs=np.full_like(f.log_probs, -1e3), policy_version=version, seq=seq)
     return dataclasses.replace(f, actor_id=999, seq=seq)
 
 
@@ -114,15 +117,20 @@ def run(updates: int, attack: dict[str, int] | None, seed: int) -> dict[str, Any
     sampler.close()
     rng = np.random.default_rng(seed)
     senders: list[TrajectorySender] = []
+    version = 0                 # the learner's, as the driver last saw it (read by the insider's thread)
     threads: list[threading.Thread] = []
     if attack:
         insider, stranger = TrajectorySender(backend.endpoint), TrajectorySender(backend.endpoint.address)
         senders += [insider, stranger]
         frames = [bytes(memoryview(x)) for x in encode(fragment_message(template))]
         garbage = [malformed(frames, rng, i) for i in range(attack["messages"])]
-        poison = [encode(fragment_message(poisoned(template, i))) for i in range(attack["poisoned"])]
-        threads.append(threading.Thread(target=lambda: [insider.send_frames(m) for m in garbage + poison],
-                                        daemon=True))
+
+        def push() -> None:
+            for m in garbage:
+                insider.send_frames(m)
+            for i in range(attack["poisoned"]):
+                insider.send(poisoned(template, i, version))
+        threads.append(threading.Thread(target=push, daemon=True))
         for _ in range(3):                                  # a stranger's messages wait on its side forever
             stranger.send_frames(frames)
         threads.append(threading.Thread(target=handshake_flood, args=(backend.endpoint.address, attack["handshakes"]),
@@ -134,12 +142,14 @@ def run(updates: int, attack: dict[str, int] | None, seed: int) -> dict[str, Any
         metrics = {}
         for _ in range(updates):
             metrics = backend.train_step()
+            version = int(metrics["policy_version"])
             backend.broadcast()
         deadline = time.monotonic() + 120
         sent = attack["messages"] + attack["poisoned"] if attack else 0
         while attack and (any(t.is_alive() for t in threads) or metrics["dropped_messages"] < sent) \
                 and time.monotonic() < deadline:
             metrics = backend.train_step()
+            version = int(metrics["policy_version"])
             backend.broadcast()
         wall = time.perf_counter() - t0
         final = backend.evaluate(5)

@@ -3,12 +3,14 @@
 PPO alone vs PPO + GAIL vs PPO + VAIL (and TRPO, TRPO + GAIL), at the settings of the shipped configs (batch 4096;
 PPO as ``configs/gail_hopper.yaml`` has it: 10 epochs x minibatch 128, its ``ppo.compile``; GAIL 2 and VAIL 3
 discriminator passes with minibatch 512; 25 expert trajectories). Interleaved repetitions, median per variant, ratio
-to PPO measured in the same run. Usage: ``python -m bench.imitation_cost [--reps 5]``; the last line printed is one
-JSON object.
+to PPO measured in the same run; also the admission's log-probability audit of the same batch
+(:mod:`distirl.rl.behaviour`) as a share of each variant's update. Usage: ``python -m bench.imitation_cost
+[--reps 5]``; the last line printed is one JSON object.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import statistics
@@ -23,6 +25,7 @@ from distirl.irl.gail import GAILConfig
 from distirl.irl.vail import VAILConfig
 from distirl.jobs.imitation import make_reward_learner
 from distirl.nets.policy import PolicyConfig
+from distirl.rl.behaviour import fragment_log_probs
 from distirl.rl.learner import Learner, LearnerConfig
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.rollout import RolloutConfig, Sampler
@@ -59,17 +62,27 @@ def main() -> None:
     variants = ["ppo", "ppo+gail", "ppo+vail", "trpo", "trpo+gail"]
     learners = {v: build(v, env, policy, expert) for v in variants}
     times: dict[str, list[float]] = {v: [] for v in variants}
+    audit: list[float] = []
     for _ in range(args.reps):
         for v in variants:
-            learners[v].add(fragment)
+            learner = learners[v]
+            honest = dataclasses.replace(fragment, policy_version=learner.version,
+                                         log_probs=fragment_log_probs(learner.policy, fragment))
             t0 = time.perf_counter()
-            learners[v].update()
+            learner.check_behaviour(honest)
+            audit.append(time.perf_counter() - t0)
+            learner.add(fragment)
+            t0 = time.perf_counter()
+            learner.update()
             times[v].append(time.perf_counter() - t0)
     med = {v: statistics.median(t) for v, t in times.items()}
+    audit_s = statistics.median(audit)
     out = {"machine": "2-core CPU, shared", "batch": fragment.num_steps, "reps": args.reps,
            "median_s_per_iteration": {v: round(m, 3) for v, m in med.items()},
            "ratio_to_ppo": {v: round(m / med["ppo"], 3) for v, m in med.items()},
-           "ratio_trpo_gail_to_trpo": round(med["trpo+gail"] / med["trpo"], 3)}
+           "ratio_trpo_gail_to_trpo": round(med["trpo+gail"] / med["trpo"], 3),
+           "audit_s_per_batch": round(audit_s, 5),
+           "audit_share_of_update": {v: round(audit_s / m, 4) for v, m in med.items()}}
     print(json.dumps(out))
 
 

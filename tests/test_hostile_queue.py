@@ -19,8 +19,8 @@ BASE = ["learner.train_batch_size=1024", "workers.step_timeout_s=2"]
 
 
 def poisoned(fragment, i: int):
-    """The i-th of five kinds of poisoned but well-formed fragments."""
-    kind = i % 5
+    """The i-th of six kinds of poisoned but well-formed fragments."""
+    kind = i % 6
     if kind == 0:
         return dataclasses.replace(fragment, rewards=np.full_like(fragment.rewards, np.nan), seq=10 ** 6 + i)
     if kind == 1:
@@ -31,6 +31,8 @@ def poisoned(fragment, i: int):
         return dataclasses.replace(fragment, policy_version=2 ** 40, seq=10 ** 6 + i)
     if kind == 3:
         return dataclasses.replace(fragment, actor_id=999, seq=10 ** 6 + i)
+    if kind == 4:               # log-probabilities that would overflow PPO's ratio and roll the update back
+        return dataclasses.replace(fragment, log_probs=np.full_like(fragment.log_probs, -1e3), seq=10 ** 6 + i)
     return dataclasses.replace(fragment, seq=0)                 # a replay of an early sequence number
 
 
@@ -39,7 +41,8 @@ def test_poison_and_strangers_are_kept_out_while_training_goes_on(ray_session):
     from distirl.actors.runner import backend_kwargs
     from distirl.rl.rollout import Sampler
 
-    _, cfg = resolve_config("configs/cartpole_ppo.yaml", BASE)
+    # a lag wide enough that the template's version 0 is always audited, never dropped as stale instead
+    _, cfg = resolve_config("configs/cartpole_ppo.yaml", BASE + ["learner.max_policy_lag=100"])
     backend = make_backend(cfg, num_workers=2, serial=False, address=None)
     _, sampler_kwargs = backend_kwargs(cfg, 2)
     sampler = Sampler(**sampler_kwargs[0])
@@ -57,7 +60,7 @@ def test_poison_and_strangers_are_kept_out_while_training_goes_on(ray_session):
                 stranger.send_frames(encode(fragment_message(template)))
             except zmq.Again:
                 pass
-        sent = 200
+        sent = 240
         pusher = threading.Thread(target=lambda: [insider.send(poisoned(template, i)) for i in range(sent)])
         pusher.start()
         metrics = []
@@ -71,8 +74,8 @@ def test_poison_and_strangers_are_kept_out_while_training_goes_on(ray_session):
         assert not pusher.is_alive() and last["policy_version"] == 2 + len(metrics)     # training went on
         assert all(m["mean_policy_lag"] >= 0 for m in metrics)  # nothing from the future trained the policy
         kinds = ("rejected_not_finite", "rejected_bad_shape", "rejected_future_version", "rejected_unknown_actor",
-                 "rejected_replayed_seq")
-        assert {k: last.get(k, 0) for k in kinds} == {k: sent // 5 for k in kinds}
+                 "rejected_log_prob_mismatch", "rejected_replayed_seq")
+        assert {k: last.get(k, 0) for k in kinds} == {k: sent // 6 for k in kinds}
         assert last["dropped_messages"] == sent and last["refused_handshakes"] >= 1
         assert np.isfinite(backend.evaluate(2))
     finally:

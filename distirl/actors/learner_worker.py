@@ -75,7 +75,7 @@ class LearnerWorker:
         self.max_bytes = message_limit(transport, spec.expected_bytes())
         self.receiver = TrajectoryReceiver(bind_host(multi_node), transport, max_bytes=self.max_bytes,
                                            senders=spec.num_actors)
-        self.gate = AdmissionGate(spec)
+        self.gate = AdmissionGate(spec, self.learner.check_behaviour)
         self.group: GlooGroup | Solo = Solo()
         self.inbox: list[Fragment] = []
         self.inbox_steps = 0

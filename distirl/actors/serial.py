@@ -36,7 +36,7 @@ class SerialBackend:
         self._sampler_kwargs = sampler_kwargs
         self.samplers = [Sampler(**kw) for kw in sampler_kwargs]
         self.decoder = FrameDecoder(message_limit(transport, spec.expected_bytes()))
-        self.gate = AdmissionGate(spec)
+        self.gate = AdmissionGate(spec, self.learner.check_behaviour)
         self.stall_timeout_s = stall_timeout_s
         self.restarts = 0
         self._next = 0

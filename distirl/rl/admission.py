@@ -4,14 +4,15 @@ against what the learner knows before it reaches a normaliser, a reward learner 
 Checks: widths and dtypes against the environment's spaces, the configured fragment shape, finite values
 everywhere and magnitudes within :attr:`FragmentSpec.max_abs` (``out_of_range``), discrete actions in range, a
 ``policy_version`` not ahead of the learner's, a known actor id that is the authenticated sender's own, and strictly
-increasing sequence numbers per actor (replays and duplicates are dropped). Each rejection is counted by reason;
-nothing raises.
+increasing sequence numbers per actor (replays and duplicates are dropped); then the learner's own check, where it
+gives one (an on-policy learner's :class:`~distirl.rl.behaviour.BehaviourAudit` of the log-probabilities). Each
+rejection is counted by reason; nothing raises.
 """
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,11 +118,13 @@ def check_fragment(f: Fragment, spec: FragmentSpec, learner_version: int, last_s
 
 
 class AdmissionGate:
-    """Applies :func:`check_fragment` to every fragment, keeps each actor's last sequence number and when it was
-    last heard from, and counts rejections by reason (logging the first of each reason)."""
+    """Applies :func:`check_fragment`, then ``check`` (the learner's, raising :class:`RejectedFragment`), to every
+    fragment, keeps each actor's last sequence number and when it was last heard from, and counts rejections by
+    reason (logging the first of each reason)."""
 
-    def __init__(self, spec: FragmentSpec) -> None:
+    def __init__(self, spec: FragmentSpec, check: Callable[[Fragment], None] | None = None) -> None:
         self.spec = spec
+        self.check = check
         self.last_seq: dict[int, int] = {}
         self.last_seen: dict[int, float] = {}
         self.rejected = RejectionCounter("a fragment", log)
@@ -132,6 +135,8 @@ class AdmissionGate:
         it is counted and dropped."""
         try:
             check_fragment(fragment, self.spec, learner_version, self.last_seq.get(fragment.actor_id), sender)
+            if self.check is not None:
+                self.check(fragment)
         except RejectedFragment as exc:
             self.rejected.note(exc)
             return False

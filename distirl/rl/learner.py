@@ -27,6 +27,7 @@ from distirl.nets.checkpoint import (
 from distirl.nets.collective import Collective, Solo, gather_rows
 from distirl.nets.device import check_device_name, resolve_device, to_numpy
 from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.rl.behaviour import BehaviourAudit
 from distirl.rl.evaluation import EvalConfig, evaluate_policy
 from distirl.rl.gae import gae
 from distirl.rl.ppo import PPO, PPOConfig
@@ -82,7 +83,12 @@ class LearnerConfig:
     train_batch_size: int = 4096
     """Environment steps per update (whole fragments are taken, so a batch may be slightly larger)."""
     max_policy_lag: int = 1
-    """Fragments produced more than this many versions ago are dropped and counted."""
+    """Fragments produced more than this many versions ago are dropped and counted. An on-policy learner audits
+    fragments up to 32 versions behind (:data:`~distirl.rl.behaviour.MAX_KEPT_VERSIONS`) and rejects older ones."""
+    log_prob_tolerance: float = 1e-3
+    """On-policy learners admit a fragment only when each step's log-probability is that of its action under the
+    policy version it claims, to within ``log_prob_tolerance * (1 + |log pi|)`` (:mod:`distirl.rl.behaviour`);
+    honest workers differ by float32 rounding, about 1e-6."""
     num_threads: int = 1
     """torch threads of the learner process."""
     num_learners: int = 1
@@ -102,6 +108,8 @@ class LearnerConfig:
     def __post_init__(self) -> None:
         if self.train_batch_size < 1 or self.max_policy_lag < 0 or self.num_threads < 1:
             raise ValueError("learner.train_batch_size >= 1, max_policy_lag >= 0 and num_threads >= 1 are required")
+        if not 0 < self.log_prob_tolerance <= 1:
+            raise ValueError(f"learner.log_prob_tolerance must be in (0, 1], got {self.log_prob_tolerance}")
         if self.num_learners < 1 or self.collective_timeout_s <= 0:
             raise ValueError("learner.num_learners >= 1 and learner.collective_timeout_s > 0 are required")
         if self.num_learners > 1 and self.algorithm not in ("ppo", "trpo"):
@@ -191,6 +199,8 @@ class Learner:
         if self.reward_learner is not None:
             self.reward_learner.to(self.device)
         self.version = 0
+        self.behaviour = BehaviourAudit(self.policy, self.version, max_lag=learner.max_policy_lag,
+                                        tolerance=learner.log_prob_tolerance)
         self.env_steps = 0          # steps received (admitted or dropped)
         self.trained_steps = 0
         self.dropped_stale = 0      # fragments dropped for policy lag
@@ -205,6 +215,11 @@ class Learner:
         if self.reward_learner is not None:
             parts["reward_learner"] = (self.reward_learner.state, self.reward_learner.load_state)
         self.guard = UpdateGuard(parts, checked=("policy",))
+
+    def check_behaviour(self, fragment: Fragment) -> None:
+        """The admission gate's check: a :class:`~distirl.rl.admission.RejectedFragment` unless the fragment's
+        log-probabilities are those of its policy version (:class:`~distirl.rl.behaviour.BehaviourAudit`)."""
+        self.behaviour.check(fragment)
 
     def add(self, fragment: Fragment) -> bool:
         """Admit a fragment unless it is older than ``max_policy_lag`` versions; True when admitted."""
@@ -253,6 +268,7 @@ class Learner:
         if not step.rolled_back:
             self.trained_steps += sum(f.num_steps for f in fragments)
         self.version += 1
+        self.behaviour.record(self.version)
         lags = [self.version - 1 - f.policy_version for f in fragments]
         metrics.update(policy_version=self.version, batch_steps=sum(f.num_steps for f in fragments),
                        mean_policy_lag=float(np.mean(lags)), env_steps=self.env_steps,
@@ -390,3 +406,4 @@ class Learner:
             self.algorithm.rng.bit_generator.state = ckpt["algorithm_rng"]
         if self.reward_learner is not None:
             restore_section(source, "reward_learner", self.reward_learner.load_state, ckpt)
+        self.behaviour.reset(self.version)

@@ -97,6 +97,10 @@ class OffPolicyLearner:
             parts["reward_learner"] = (self.reward_learner.state, self.reward_learner.load_state)
         self.guard = UpdateGuard(parts, checked=("actor", "algorithm"))
 
+    def check_behaviour(self, fragment: Fragment) -> None:
+        """The admission gate's check: none, since an off-policy update never reads a fragment's log-probabilities
+        (it keeps actions and rewards, and draws its own actions from the current policy)."""
+
     def add(self, fragment: Fragment) -> bool:
         """Store every transition of ``fragment`` in the replay buffer; always True."""
         tr = reward_transitions(fragment)
