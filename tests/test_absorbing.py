@@ -19,7 +19,7 @@ from distirl.irl.gail import GAIL, GAILConfig
 from distirl.jobs import imitation as im
 from distirl.jobs.training import resolve_config
 from distirl.nets.policy import ActorCritic, PolicyConfig
-from distirl.rl.learner import fragments_to_batch
+from distirl.rl.batch import fragments_to_batch
 from distirl.rl.offpolicy import make_learner
 from distirl.types import Fragment
 

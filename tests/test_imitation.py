@@ -28,8 +28,9 @@ from distirl.irl.gail import (
 )
 from distirl.irl.vail import VAIL, VAILConfig, beta_dual_update, bottleneck_loss, gaussian_kl_standard
 from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.rl.batch import reward_transitions
 from distirl.rl.evaluation import EvalConfig
-from distirl.rl.learner import Learner, LearnerConfig, reward_transitions
+from distirl.rl.learner import Learner, LearnerConfig
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.rollout import RolloutConfig, Sampler
 from distirl.types import Fragment

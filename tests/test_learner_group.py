@@ -23,6 +23,7 @@ SMALL = ["learner.train_batch_size=600", "ppo.epochs=2", "ppo.minibatch_size=75"
          "rollout.fragment_length=100"]
 CASES = {
     "ppo": ("configs/ppo_inverted_pendulum.yaml", SMALL),
+    "ppo-kl": ("configs/ppo_inverted_pendulum.yaml", SMALL + ["ppo.objective=kl_penalty", "ppo.kl_target=0.001"]),
     "trpo": ("configs/gail_trpo_hopper.yaml", ["learner.train_batch_size=400", "env.num_envs=2",
                                                "rollout.fragment_length=100", "trpo.vf_optimizer=adam",
                                                "trpo.vf_iters=2", "trpo.vf_minibatch_size=75"]),
@@ -98,12 +99,14 @@ def _flat(tree: Any) -> np.ndarray:
 
 def _state(learner: Any) -> dict[str, np.ndarray]:
     out = {"policy": _flat(learner.weights())}
+    if getattr(learner.algorithm.config, "objective", "") == "kl_penalty":     # beta, adapted after each update
+        out["kl_beta"] = np.array([learner.algorithm.kl_beta])
     if learner.reward_learner is not None:
         out["reward_learner"] = _flat(learner.reward_learner.state())
     return out
 
 
-@pytest.mark.parametrize("case", ["ppo", "trpo", "trpo-lbfgs", "gail", "gail-normalized", "airl"])
+@pytest.mark.parametrize("case", ["ppo", "ppo-kl", "trpo", "trpo-lbfgs", "gail", "gail-normalized", "airl"])
 def test_two_learners_hold_one_learners_weights(case):
     learner_kwargs, fragments = _setup(case)
     one = _state(_train(1, learner_kwargs, fragments)[0])
@@ -115,7 +118,7 @@ def test_two_learners_hold_one_learners_weights(case):
         np.testing.assert_allclose(a[key], one[key], rtol=1e-5, atol=1e-5, err_msg=f"{key}: N = 2 != N = 1")
 
 
-@pytest.mark.parametrize("case", ["ppo", "trpo", "gail"])
+@pytest.mark.parametrize("case", ["ppo", "ppo-kl", "trpo", "gail"])
 def test_unequal_shares_give_one_learners_weights(case):
     """Shares of 30 % and 70 % of every minibatch and whole-batch pass (as a balanced group may split them)."""
     learner_kwargs, fragments = _setup(case)

@@ -15,8 +15,9 @@ from distirl.envs.make import EnvConfig
 from distirl.jobs.training import resolve_config
 from distirl.nets.policy import PolicyConfig
 from distirl.rl.admission import AdmissionGate, FragmentSpec
+from distirl.rl.batch import reward_transitions
 from distirl.rl.gae import gae
-from distirl.rl.learner import Learner, LearnerConfig, reward_transitions
+from distirl.rl.learner import Learner, LearnerConfig
 from distirl.rl.offpolicy import OffPolicyLearner, make_learner
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.reinforce import ReinforceConfig

@@ -13,8 +13,9 @@ import torch
 from distirl.config import ConfigError
 from distirl.envs.make import EnvConfig
 from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.rl.batch import fragments_to_batch
 from distirl.rl.gae import gae
-from distirl.rl.learner import Learner, LearnerConfig, fragments_to_batch
+from distirl.rl.learner import Learner, LearnerConfig
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.reinforce import (
     REINFORCE,

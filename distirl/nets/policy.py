@@ -88,6 +88,20 @@ def categorical_log_prob_entropy(logits: torch.Tensor, actions: torch.Tensor) ->
     return log_pi.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1), -(log_pi.exp() * log_pi).sum(-1)
 
 
+def gaussian_kl(mean_old: torch.Tensor, log_std_old: torch.Tensor, mean: torch.Tensor,
+                log_std: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu_old, sigma_old^2) || N(mu, sigma^2)) = sum_i [log(sigma_i / sigma_old_i)
+    + (sigma_old_i^2 + (mu_old_i - mu_i)^2) / (2 sigma_i^2) - 1/2], (N,)."""
+    z = (mean_old - mean) * torch.exp(-log_std)
+    return (log_std - log_std_old + 0.5 * (torch.exp(2 * (log_std_old - log_std)) + z.square()) - 0.5).sum(-1)
+
+
+def categorical_kl(logits_old: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
+    """KL(pi_old || pi) = sum_a pi_old(a) (log pi_old(a) - log pi(a)) of softmax(logits_old), softmax(logits), (N,)."""
+    log_old = torch.log_softmax(logits_old, -1)
+    return (log_old.exp() * (log_old - torch.log_softmax(logits, -1))).sum(-1)
+
+
 def mlp(sizes: list[int], activation: str, out_gain: float) -> nn.Sequential:
     """Orthogonally initialised MLP; the last layer is scaled by ``out_gain``."""
     layers: list[nn.Module] = []
@@ -177,10 +191,20 @@ class ActorCritic(nn.Module):
     def log_prob_entropy(self, x: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """log pi(a|s) and the entropy of pi(.|s), each (N,), in closed form (the same values as
         :meth:`log_prob` and :meth:`entropy` of :meth:`distribution`, with fewer tensor operations: the PPO path)."""
-        out = self.actor(x)
+        return self.log_prob_entropy_of(self.actor(x), actions)
+
+    def log_prob_entropy_of(self, out: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`log_prob_entropy` from the actor's output ``out`` (logits, or the Gaussian's mean)."""
         if self.discrete:
             return categorical_log_prob_entropy(out, actions)
         return gaussian_log_prob(out, self.log_std, actions), gaussian_entropy(self.log_std).expand(len(out))
+
+    def kl_from(self, old_out: torch.Tensor, old_log_std: torch.Tensor | None, out: torch.Tensor) -> torch.Tensor:
+        """KL(pi_old(.|s) || pi(.|s)) per row, in closed form, from the actor's outputs before (``old_out``; a
+        Gaussian's ``old_log_std``, None for logits) and now (``out``, with the current log-std)."""
+        if self.discrete:
+            return categorical_kl(old_out, out)
+        return gaussian_kl(old_out, old_log_std, out, self.log_std)
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
         """V(s) for normalised observations ``x``, shape (N,)."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
@@ -27,14 +27,14 @@ from distirl.nets.checkpoint import (
 from distirl.nets.collective import Collective, Solo, gather_rows
 from distirl.nets.device import check_device_name, resolve_device, to_numpy
 from distirl.nets.policy import ActorCritic, PolicyConfig
+from distirl.rl.batch import fragments_to_batch, reward_transitions
 from distirl.rl.behaviour import BehaviourAudit
 from distirl.rl.evaluation import EvalConfig, evaluate_policy
-from distirl.rl.gae import gae
 from distirl.rl.ppo import PPO, PPOConfig
 from distirl.rl.reinforce import REINFORCE, ReinforceConfig
 from distirl.rl.rollback import StatePart, UpdateGuard
 from distirl.rl.trpo import TRPO, TRPOConfig
-from distirl.types import Batch, Fragment
+from distirl.types import Fragment
 
 LogProbFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -43,7 +43,7 @@ class RewardLearner(Protocol):
     """A learned reward (GAIL, VAIL, AIRL in :mod:`distirl.irl`): trained on each policy batch, then
     asked for the rewards that replace the environment's.
 
-    ``done`` in both calls is ``terminated`` (see :func:`reward_transitions`).
+    ``done`` in both calls is ``terminated`` (see :func:`~distirl.rl.batch.reward_transitions`).
     """
 
     needs_log_probs: bool
@@ -118,50 +118,6 @@ class LearnerConfig:
         check_device_name(self.device)
 
 
-def reward_transitions(fragment: Fragment) -> Transitions:
-    """A fragment's T * M transitions, flat, as a reward learner sees them (actions as sampled).
-
-    ``done`` is ``terminated``: a time-limit truncation is not a terminal state. Training and
-    relabelling both take their ``done`` from here, so they cannot disagree.
-    """
-    f, n = fragment, fragment.num_steps
-    return Transitions(obs=f.obs.reshape(n, -1), actions=f.actions.reshape(n, *f.actions.shape[2:]),
-                       next_obs=f.next_obs.reshape(n, -1), done=f.terminated.reshape(-1))
-
-
-def fragments_to_batch(fragments: list[Fragment], policy: ActorCritic, gamma: float, lam: float,
-                       rewards: Sequence[np.ndarray] | None = None, terminal_value: float | None = None,
-                       collective: Collective = Solo()) -> Batch:
-    """Flatten fragments into a batch with GAE advantages from the current critic.
-
-    ``rewards``, when given, are each fragment's (T, M) rewards that replace the env's (IRL relabelling).
-    ``terminal_value``, when given, is the value after a termination (an absorbing state's return), bootstrapped
-    there instead of 0. In a learner group (``collective``) each member computes the critic's values of its share of
-    the rows and all are gathered (:func:`~distirl.nets.collective.gather_rows`).
-    """
-    obs = np.concatenate([f.obs.reshape(f.num_steps, -1) for f in fragments])
-    both = np.concatenate([obs, *(f.next_obs.reshape(f.num_steps, -1) for f in fragments)])
-    with torch.no_grad():    # V(s) and V(s') in one pass
-        values = gather_rows(lambda r: to_numpy(policy.value(policy.normalize(both[r]))), len(both), collective)
-    v_all, nv_all = values[:len(obs)], values[len(obs):]
-    advs, offset = [], 0
-    for k, f in enumerate(fragments):
-        t, m = f.rewards.shape
-        v, nv = v_all[offset:offset + t * m].reshape(t, m), nv_all[offset:offset + t * m].reshape(t, m)
-        offset += t * m
-        terminated, truncated = f.terminated, f.truncated
-        if terminal_value is not None:          # a termination enters the absorbing state: bootstrap its value
-            nv = np.where(terminated, np.float32(terminal_value), nv)
-            terminated, truncated = np.zeros_like(terminated), terminated | truncated
-        reward = f.rewards if rewards is None else rewards[k]
-        advs.append(gae(reward, v, nv, terminated, truncated, gamma, lam).reshape(-1))
-    advantages = np.concatenate(advs)
-    return Batch(obs=obs, actions=np.concatenate([f.actions.reshape(f.num_steps, *f.actions.shape[2:])
-                                                  for f in fragments]),
-                 log_probs=np.concatenate([f.log_probs.reshape(-1) for f in fragments]), advantages=advantages,
-                 returns=(advantages + v_all).astype(np.float32), values=v_all.astype(np.float32))
-
-
 class Learner:
     """Holds the policy and its optimiser; turns admitted fragments into policy versions.
 
@@ -214,6 +170,8 @@ class Learner:
             "optimizer": (self.algorithm.optimizer.state_dict, self.algorithm.optimizer.load_state_dict)}
         if self.reward_learner is not None:
             parts["reward_learner"] = (self.reward_learner.state, self.reward_learner.load_state)
+        if isinstance(self.algorithm, PPO):                 # the KL coefficient of ppo.objective kl_penalty
+            parts["ppo"] = (self.algorithm.state, self.algorithm.load_state)
         self.guard = UpdateGuard(parts, checked=("policy",))
 
     def check_behaviour(self, fragment: Fragment) -> None:
@@ -365,6 +323,8 @@ class Learner:
             ckpt["algorithm_rng"] = rng.bit_generator.state
         if self.reward_learner is not None:
             ckpt["reward_learner"] = self.reward_learner.state()
+        if isinstance(self.algorithm, PPO):
+            ckpt["ppo"] = self.algorithm.state()
         return ckpt
 
     def state(self) -> bytes:
@@ -385,12 +345,15 @@ class Learner:
         check_keys(ckpt, {"weights": dict, "optimizer": dict, "version": int, "env_steps": int, "trained_steps": int,
                           "episodes": int, "dropped_stale": int}, source,
                    optional={"nonfinite_updates": int, "algorithm_rng": dict, "architecture": dict,
-                             "reward_learner": dict})
+                             "reward_learner": dict, "ppo": dict})
         off_policy = [k for k in ("sac", "td3") if k in ckpt]
         if off_policy:
             raise CheckpointError(f"{source}: a checkpoint of an off-policy ({off_policy[0]}) learner (key "
                                   f"'{off_policy[0]}'), not of an on-policy one")
         check_reward_learner_state(ckpt, source, reward_learner)
+        beta = ckpt.get("ppo", {}).get("kl_beta", 1.0)
+        if not (isinstance(beta, float) and 0 < beta < float("inf")):
+            raise CheckpointError(f"{source}: key 'ppo.kl_beta' must be a float > 0, got {beta!r}")
 
     def load_state_tree(self, ckpt: dict[str, Any], source: str = "checkpoint") -> None:
         """Restore a checkpoint tree that :func:`~distirl.nets.checkpoint.load_checkpoint` read; a
@@ -406,4 +369,6 @@ class Learner:
             self.algorithm.rng.bit_generator.state = ckpt["algorithm_rng"]
         if self.reward_learner is not None:
             restore_section(source, "reward_learner", self.reward_learner.load_state, ckpt)
+        if "ppo" in ckpt and isinstance(self.algorithm, PPO):     # older checkpoints lack it: beta as configured
+            self.algorithm.load_state(ckpt["ppo"])
         self.behaviour.reset(self.version)

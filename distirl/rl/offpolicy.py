@@ -23,8 +23,9 @@ from distirl.nets.checkpoint import (
 from distirl.nets.device import resolve_device
 from distirl.nets.policy import PolicyConfig
 from distirl.nets.squashed import DeterministicActor, PolicyKind, SquashedGaussianActor
+from distirl.rl.batch import reward_transitions
 from distirl.rl.evaluation import EvalConfig, evaluate_policy
-from distirl.rl.learner import Learner, LearnerConfig, RewardLearner, reward_transitions
+from distirl.rl.learner import Learner, LearnerConfig, RewardLearner
 from distirl.rl.offpolicy_config import OffPolicyConfig, halved_lr
 from distirl.rl.replay import FIELDS, ReplayBuffer
 from distirl.rl.rollback import StatePart, UpdateGuard, tree_finite

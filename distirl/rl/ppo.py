@@ -1,15 +1,16 @@
-"""Proximal policy optimisation with the clipped surrogate (Schulman et al. 2017)."""
+"""Proximal policy optimisation (Schulman et al. 2017): the clipped surrogate L^CLIP, or the KL-penalised surrogate
+L^KLPEN with a fixed or adaptive coefficient beta (the paper's section 4)."""
 from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
 
-from distirl.nets.collective import Collective, Solo, my_rows, reduce_gradients, share_mean
+from distirl.nets.collective import Collective, Solo, my_rows, reduce_gradients, reduce_scalars, share_mean
 from distirl.nets.optim import adam, clip_grad_norm
 from distirl.nets.policy import ActorCritic
 from distirl.rl.gae import standardize_advantages
@@ -26,8 +27,16 @@ class PPOConfig:
     """Discount factor."""
     lam: float = 0.95
     """GAE lambda."""
+    objective: Literal["clip", "kl_penalty"] = "clip"
+    """``clip``: L^CLIP = E[min(rho A, clip(rho, 1 - eps, 1 + eps) A)]. ``kl_penalty``: L^KLPEN = E[rho A - beta
+    KL[pi_old(.|s), pi(.|s)]], pi_old the policy before the update, the KL exact (:func:`kl_penalty_loss`)."""
     clip: float = 0.2
-    """Surrogate clip range epsilon."""
+    """Surrogate clip range epsilon (``clip``; with ``kl_penalty`` it only sets the reported clip fraction)."""
+    kl_beta: float = 1.0
+    """The KL coefficient beta of ``kl_penalty`` at the start of a run (the paper's 1)."""
+    kl_target: float = 0.01
+    """d_targ of the adaptive beta: after each update with d = E[KL[pi_old, pi]], beta is halved when d < d_targ /
+    1.5 and doubled when d > 1.5 d_targ (:func:`adapt_kl_beta`); 0 keeps beta fixed."""
     vf_clip: float = 0.2
     """Value clip range around the old values; 0 disables value clipping."""
     vf_coef: float = 0.5
@@ -60,6 +69,10 @@ class PPOConfig:
             raise ValueError("ppo.epochs and ppo.minibatch_size must be >= 1")
         if not (self.clip > 0 and self.lr > 0):      # written so that NaN fails too
             raise ValueError(f"ppo.clip and ppo.lr must be > 0, got {self.clip}, {self.lr}")
+        if self.objective not in ("clip", "kl_penalty"):
+            raise ValueError(f"ppo.objective must be clip or kl_penalty, got {self.objective!r}")
+        if not (0 < self.kl_beta < float("inf") and 0 <= self.kl_target < float("inf")):
+            raise ValueError(f"ppo.kl_beta must be > 0 and ppo.kl_target >= 0, got {self.kl_beta}, {self.kl_target}")
         if not 0 < self.max_grad_norm < float("inf"):
             raise ValueError(f"ppo.max_grad_norm must be a finite number > 0 (PPO always clips the gradient norm), "
                              f"got {self.max_grad_norm}")
@@ -72,6 +85,26 @@ def clipped_surrogate_loss(log_probs: torch.Tensor, old_log_probs: torch.Tensor,
     ratio = torch.exp(log_probs - old_log_probs)
     terms = torch.min(ratio * advantages, torch.clamp(ratio, 1 - clip, 1 + clip) * advantages)
     return -share_mean(terms, rows or len(terms))
+
+
+def kl_penalty_loss(log_probs: torch.Tensor, old_log_probs: torch.Tensor, advantages: torch.Tensor,
+                    kl: torch.Tensor, beta: torch.Tensor | float, rows: int | None = None) -> torch.Tensor:
+    """-L^KLPEN = -E[rho * A - beta * KL[pi_old(.|s), pi(.|s)]], rho = pi / pi_old, ``kl`` per row (``rows`` as in
+    :func:`clipped_surrogate_loss`)."""
+    terms = torch.exp(log_probs - old_log_probs) * advantages - beta * kl
+    return -share_mean(terms, rows or len(terms))
+
+
+def adapt_kl_beta(beta: float, kl: float, target: float) -> float:
+    """The paper's rule: beta / 2 when the update's mean KL d < d_targ / 1.5, beta * 2 when d > 1.5 d_targ, else
+    beta; beta as it is when ``target`` is 0 (fixed) or ``kl`` is not finite."""
+    if target <= 0 or not np.isfinite(kl):
+        return beta
+    if kl < target / 1.5:
+        return beta / 2
+    if kl > target * 1.5:
+        return beta * 2
+    return beta
 
 
 def clipped_value_loss(values: torch.Tensor, old_values: torch.Tensor, returns: torch.Tensor,
@@ -98,12 +131,19 @@ def standardize_minibatches(adv: torch.Tensor, m: int) -> torch.Tensor:
 
 def ppo_minibatch_loss(policy: ActorCritic, config: PPOConfig, x: torch.Tensor, actions: torch.Tensor,
                        old_log_probs: torch.Tensor, advantages: torch.Tensor, returns: torch.Tensor,
-                       old_values: torch.Tensor, rows: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """L = L^CLIP + c_v L^V - c_e H on this member's share of a minibatch of ``rows`` rows (every tensor holds this
-    member's rows; advantages standardised over the whole minibatch, :func:`standardize_minibatches`); also the
-    detached metrics [L^CLIP, L^V, H, approx KL, clip fraction] of the share, each a part of the minibatch's mean."""
-    lp, ent_rows = policy.log_prob_entropy(x, actions)
-    pl = clipped_surrogate_loss(lp, old_log_probs, advantages, config.clip, rows=rows)
+                       old_values: torch.Tensor, rows: int, old_out: torch.Tensor | None = None,
+                       old_log_std: torch.Tensor | None = None, beta: torch.Tensor | None = None
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+    """L = L^CLIP (or -L^KLPEN) + c_v L^V - c_e H on this member's share of a minibatch of ``rows`` rows (every tensor
+    holds this member's rows; advantages standardised over the whole minibatch, :func:`standardize_minibatches`);
+    also the detached metrics [policy loss, L^V, H, approx KL, clip fraction] of the share, each a part of the
+    minibatch's mean. ``kl_penalty`` needs pi_old's actor outputs ``old_out`` (and ``old_log_std``) and ``beta``."""
+    out = policy.actor(x)
+    lp, ent_rows = policy.log_prob_entropy_of(out, actions)
+    if config.objective == "kl_penalty":
+        pl = kl_penalty_loss(lp, old_log_probs, advantages, policy.kl_from(old_out, old_log_std, out), beta, rows)
+    else:
+        pl = clipped_surrogate_loss(lp, old_log_probs, advantages, config.clip, rows=rows)
     vl = clipped_value_loss(policy.value(x), old_values, returns, config.vf_clip, rows=rows)
     ent = share_mean(ent_rows, rows)
     loss = pl + config.vf_coef * vl - config.ent_coef * ent
@@ -139,6 +179,7 @@ class PPO:
             [{"params": actor_params}, {"params": policy.critic.parameters(), "weight_decay": config.weight_decay}],
             lr=config.lr, eps=1e-5)
         self.rng = np.random.default_rng(seed)
+        self.kl_beta = config.kl_beta           # the KL coefficient of ``kl_penalty``, adapted after each update
         self.loss_fn = ppo_minibatch_loss
         self.compiled = config.compile          # False once compiling failed or disagreed with the eager loss
         self.checked = False                    # a compiled minibatch was compared with the eager one
@@ -153,6 +194,12 @@ class PPO:
         columns = (pol.normalize(batch.obs), *(torch.as_tensor(a, device=device) for a in (
             batch.actions, batch.log_probs, batch.advantages, batch.returns, batch.values)))
         n = len(batch)
+        penalty, extra = cfg.objective == "kl_penalty", ()
+        if penalty:                             # pi_old: the actor's outputs before this update's first step
+            with torch.no_grad():
+                columns = (*columns, pol.actor(columns[0]))
+            old_log_std = None if pol.discrete else pol.log_std.detach().clone()
+            extra = (old_log_std, torch.tensor(self.kl_beta, dtype=torch.float32, device=device))
         starts = range(0, n, cfg.minibatch_size)
         names = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
         stats: list[list[float]] = []
@@ -161,15 +208,16 @@ class PPO:
         for _ in range(cfg.epochs):
             order = torch.as_tensor(self.rng.permutation(n), device=device)
             # index_select: about 10x faster on this kind of CPU than indexing with a tensor (c[order])
-            x_all, acts_all, lp_all, adv_all, ret_all, v_all = (c.index_select(0, order) for c in columns)
+            gathered = [c.index_select(0, order) for c in columns]
             if cfg.normalize_advantages:
-                adv_all = standardize_minibatches(adv_all, cfg.minibatch_size)
+                gathered[3] = standardize_minibatches(gathered[3], cfg.minibatch_size)
             for start in starts:
                 m = min(cfg.minibatch_size, n - start)
                 share = my_rows(m, self.collective)
                 mine = slice(start + share.start, start + share.stop)
-                metrics = self.minibatch_gradients(params, *(c[mine] for c in (
-                    x_all, acts_all, lp_all, adv_all, ret_all, v_all)), m)
+                rows = [c[mine] for c in gathered]
+                args = (*rows[:6], m, rows[6], *extra) if penalty else (*rows, m)
+                metrics = self.minibatch_gradients(params, *args)
                 stats.append(reduce_gradients(params, self.collective, metrics.tolist()))
                 clip_grad_norm(params, cfg.max_grad_norm)
                 self.optimizer.step()
@@ -179,11 +227,31 @@ class PPO:
                 break
         out = {k: float(v) for k, v in zip(names, np.mean(stats, axis=0))}
         out["early_stop"] = float(stopped)
+        if penalty:
+            out["kl_beta"] = self.kl_beta       # the beta this update used
+            out["policy_kl"] = self.mean_kl(columns[0], columns[6], old_log_std)
+            self.kl_beta = adapt_kl_beta(self.kl_beta, out["policy_kl"], cfg.kl_target)
         if cfg.compile:
             out["ppo_compiled"] = float(self.compiled)
         if not pol.discrete:
             out["log_std"] = float(pol.log_std.mean().item())
         return out
+
+    def mean_kl(self, x: torch.Tensor, old_out: torch.Tensor, old_log_std: torch.Tensor | None) -> float:
+        """d = E[KL[pi_old(.|s), pi(.|s)]] over the whole batch ``x`` with the updated policy, each member of a
+        learner group computing its share of the rows, so that every member adapts beta alike."""
+        rows = my_rows(len(x), self.collective)
+        with torch.no_grad():
+            part = self.policy.kl_from(old_out[rows], old_log_std, self.policy.actor(x[rows])).sum()
+        return reduce_scalars([part], self.collective)[0] / len(x)
+
+    def state(self) -> dict[str, float]:
+        """What an update changes besides the networks and the optimiser: the KL coefficient beta."""
+        return {"kl_beta": self.kl_beta}
+
+    def load_state(self, state: dict[str, float]) -> None:
+        """Restore :meth:`state`."""
+        self.kl_beta = float(state["kl_beta"])
 
     def minibatch_gradients(self, params: list[torch.nn.Parameter], *args: Any) -> torch.Tensor:
         """The gradients of :func:`ppo_minibatch_loss` on ``args`` into ``params``; its metrics. Compiled where
