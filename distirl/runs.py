@@ -21,6 +21,10 @@ from distirl.hardware import cpu_info
 CONTRACT_KEYS = ("status", "eval_return", "env_steps", "wall_s", "env_steps_per_s", "restarts", "dropped_messages",
                  "versions", "cpu", "git")
 """Keys every ``summary.json`` carries, whatever the job (``None`` where a job has no such figure)."""
+SUMMARY_NUMBERS = ("wall_s", "restarts", "dropped_messages")
+"""Contract keys :meth:`RunFolder.write_summary` fills with a number in every summary, whatever the job returns."""
+STEP_KEYS = ("env_steps", "env_steps_per_s")
+"""Contract keys that are numbers where a job returns ``env_steps`` (``env_steps_per_s`` is computed from it)."""
 
 
 def library_versions() -> dict[str, str]:

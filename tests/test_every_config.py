@@ -1,4 +1,5 @@
-"""Every shipped config runs end to end for a few steps and its summary.json carries the run contract's keys."""
+"""Every shipped config runs end to end for a few steps; its summary.json carries the run contract's keys, and only
+numbers its job declares (``Job.summary_keys``, the metrics a sweep may name)."""
 from __future__ import annotations
 
 import dataclasses
@@ -61,6 +62,10 @@ def test_every_shipped_config_runs_and_keeps_the_run_contract(tmp_path, path):
     summary = json.loads((folder / "summary.json").read_text())
     missing = [k for k in CONTRACT_KEYS if k not in summary]
     assert not missing, f"{path.name}: summary.json lacks {missing}"
+    job = get_job(load_yaml(path)["job"])
+    undeclared = sorted(k for k, v in summary.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
+                        and not job.reports(k))
+    assert not undeclared, f"{path.name}: its job reports numbers its Job's summary_keys lack: {undeclared}"
     assert summary["status"] == "completed" and summary["git"]["commit"]
     assert (folder / "config.yaml").is_file() and (folder / "metrics.csv").is_file()
 

@@ -3,8 +3,6 @@ anything is written; a sweep that fails after its trials ran leaves no trials.cs
 starts Ray: ``ensure_ray`` is replaced by one that fails the test."""
 from __future__ import annotations
 
-import json
-import re
 from pathlib import Path
 
 import pytest
@@ -12,11 +10,9 @@ import yaml
 
 from distirl.actors import sweep as sweep_mod
 from distirl.actors.sweep import SweepConfig
-from distirl.actors.sweep_metrics import REPORTED_KEYS, reports
 from distirl.actors.sweep_report import write_report
 from distirl.config import REPO_ROOT, ConfigError
-from distirl.jobs import JOB_MODULES, JobContext
-from distirl.jobs.training import run_training, sweep
+from distirl.jobs.training import sweep
 
 BASE = str(REPO_ROOT / "configs" / "easy21_qlearning.yaml")
 
@@ -78,7 +74,7 @@ def test_shipped_sweeps_name_a_metric_their_job_reports(name):
     cfg = build(SweepConfig, load_yaml(path), source=str(path))
     base = find_base(cfg.base, path)
     job = check_fixed(base, [(f"fixed.{k}", override_text(k, v)) for k, v in cfg.fixed.items()], resolve_config, path)
-    assert job in REPORTED_KEYS
+    assert job is not None and job[0] == load_yaml(base)["job"]
     check_metric(cfg, job, base, path)
 
 
@@ -86,34 +82,6 @@ def test_an_invalid_base_config_is_named_as_base(tmp_path):
     bad = tmp_path / "bad_base.yaml"
     bad.write_text("job: easy21_qlearning\ntrain: {nope: 1}\n")
     _refused(tmp_path, "key 'base'", base=str(bad))
-
-
-def test_every_job_declares_its_reported_keys():
-    assert set(REPORTED_KEYS) == set(JOB_MODULES)
-
-
-def test_declared_keys_are_written_by_the_code():
-    """Every literal key of the table is a string the package's source writes (a typo in the table fails here)."""
-    source = "\n".join(p.read_text() for p in (REPO_ROOT / "distirl").rglob("*.py")
-                       if p.name not in ("sweep.py", "sweep_report.py"))
-    literal = {k for keys in REPORTED_KEYS.values() for k in keys if "*" not in k}
-    missing = sorted(k for k in literal if not re.search(rf"""["']{re.escape(k)}["']|\b{re.escape(k)}=""", source))
-    assert not missing, missing
-
-
-@pytest.mark.parametrize("config,sets", [
-    ("easy21_value_iteration.yaml", []),
-    ("easy21_policy_iteration.yaml", []),
-    ("easy21_qlearning.yaml", ["train.episodes=2000", "train.eval_every=1000"]),
-])
-def test_declared_keys_match_a_real_summary(tmp_path, config, sets):
-    path = run_training(REPO_ROOT / "configs" / config, sets + ["run.name=r"], out=tmp_path,
-                        ctx=JobContext(progress=False))
-    summary = json.loads((path / "summary.json").read_text())
-    job = yaml.safe_load((path / "config.yaml").read_text())["job"]
-    numeric = {k for k, v in summary.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
-    assert not [k for k in numeric if not reports(job, k)]                      # each number may be a metric
-    assert not [k for k in REPORTED_KEYS[job] if "*" not in k and k not in summary]   # nor a key it never writes
 
 
 # 1b. a failure after the trials ran ------------------------------------------------------------------------------

@@ -329,6 +329,14 @@ class Evaluations:
             write_atomic(self.best_path, state if state is not None else self.backend.state())
 
 
+RL_SUMMARY_KEYS = ("eval_return", "best_eval_return", "best_eval_env_steps", "best_eval_policy_version",
+                   "env_steps", "train_wall_s", "env_steps_per_s", "restarts", "learner_restarts",
+                   "dropped_messages", "dropped_stale", "nonfinite_updates", "policy_version", "updates",
+                   "credit_grants", "num_workers", "rejected_*", "refused_*")
+"""The numbers an RL run's summary holds (:func:`_summary`, :func:`run_rl_job`); ``rejected_<reason>`` and
+``refused_<what>`` count what the learner kept out."""
+
+
 def _summary(cfg: RLJobConfig, backend: Backend, metrics: dict[str, Any], *, eval_return: float, best: float,
              best_at: tuple[int, int], env_steps: int, env_steps0: int, wall: float, updates: int) -> dict[str, Any]:
     """The summary keys of an RL run from the driver loop's state."""

@@ -10,7 +10,7 @@ writes ``trials.csv``, ``heatmap.png``, ``best.json`` (and ``scaling.png`` for a
 
 The sweep file is checked before Ray starts and before anything is written, each error a ConfigError naming the file
 and the key: every distribution's arguments, the base config with the ``fixed`` keys, ``--set`` and each swept value,
-and the ``metric`` against what the base config's job reports (:data:`~distirl.actors.sweep_metrics.REPORTED_KEYS`).
+and the ``metric`` against the summary numbers the base config's job declares (``Job.summary_keys`` in distirl/jobs/).
 """
 from __future__ import annotations
 
@@ -22,22 +22,34 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import yaml
 
-from distirl.actors.sweep_metrics import REPORTED_KEYS, reports
-from distirl.actors.sweep_report import is_grid, override_text, write_report
+from distirl.actors.sweep_report import is_grid, override_text, trial_rows, write_report
 from distirl.config import REPO_ROOT, ConfigError, build, finite_number, load_yaml, to_dict
 
 TrainFn = Callable[..., Path]
 """``train(config, overrides, out=folder) -> run folder`` (the jobs layer's ``run_training``)."""
 ResolveFn = Callable[[Path, list[str]], Any]
-"""``resolve(config, overrides)``: raises ConfigError on a bad trial config."""
+"""``resolve(config, overrides) -> (job, config)``: raises ConfigError on a bad trial config."""
 BundlesFn = Callable[[Path, list[str]], list[tuple[str, float]]]
 """``bundles(config, overrides) -> [(actor, CPUs), ...]``: the actors a trial starts, after its driver."""
 OutFn = Callable[[str], Path]
 """``out_dir(out) -> folder``: where a sweep's ``out`` (absolute or relative) puts the sweep folder."""
+
+
+class ReportingJob(Protocol):
+    """What a sweep asks of the base config's job (the jobs layer's ``Job``): the summary numbers it reports."""
+
+    @property
+    def reported(self) -> tuple[str, ...]:
+        """Its summary numbers (keys and ``*`` patterns)."""
+
+    def reports(self, key: str) -> bool:
+        """Whether ``key`` is one of them."""
+
+
 MAX_FIT_CHECKS = 512
 """Trial configs checked against the cluster before the sweep starts (the grid, or each key's values alone)."""
 
@@ -196,9 +208,11 @@ def find_base(base: str, sweep_file: Path) -> Path:
     raise ConfigError(f"base: training config {base!r} not found (key 'base' in {sweep_file})")
 
 
-def check_fixed(base: Path, sets: Sequence[tuple[str, str]], resolve: ResolveFn, source: Path | str) -> str | None:
+def check_fixed(base: Path, sets: Sequence[tuple[str, str]], resolve: ResolveFn,
+                source: Path | str) -> tuple[str, ReportingJob] | None:
     """Resolve the base config with the overrides every trial gets (``(label, key=value)``: the sweep's ``fixed.<key>``,
-    then ``--set``); a bad one is a ConfigError naming its label and the sweep file. Returns the job's name."""
+    then ``--set``); a bad one is a ConfigError naming its label and the sweep file. Returns the job's name and the job
+    (None where ``resolve`` gives no job that declares what it reports)."""
     texts = [text for _, text in sets]
     try:
         resolved = resolve(base, texts)
@@ -214,18 +228,22 @@ def check_fixed(base: Path, sets: Sequence[tuple[str, str]], resolve: ResolveFn,
                     f"{label} (given to the sweep {source})"
                 raise ConfigError(f"{where} does not fit the base config {base}: {first}") from None
         raise ConfigError(f"the fixed keys of {source} do not fit the base config {base}: {exc}") from None
-    job = getattr(resolved[1], "job", None) if isinstance(resolved, tuple) and len(resolved) == 2 else None
-    return job if isinstance(job, str) else None
+    if not (isinstance(resolved, tuple) and len(resolved) == 2):
+        return None
+    job, name = resolved[0], getattr(resolved[1], "job", None)
+    return (name, job) if isinstance(name, str) and callable(getattr(job, "reports", None)) else None
 
 
-def check_metric(cfg: SweepConfig, job: str | None, base: Path, source: Path | str) -> None:
-    """Refuse a ``metric`` the base config's job does not report (:data:`REPORTED_KEYS`), before any trial runs."""
-    if job is None or reports(job, cfg.metric) is not False:
+def check_metric(cfg: SweepConfig, job: tuple[str, ReportingJob] | None, base: Path, source: Path | str) -> None:
+    """Refuse a ``metric`` that is not a summary number of the base config's job (``job``: its name and the job, from
+    :func:`check_fixed`), before any trial runs."""
+    if job is None or job[1].reports(cfg.metric):
         return
-    keys = ", ".join(sorted(REPORTED_KEYS[job]))
-    raise ConfigError(f"key 'metric' in {source}: {cfg.metric!r} is not a number job {job!r} (base config {base}) "
-                      f"reports in its summary; it reports: {keys}. (If the job does report it, add it to "
-                      "REPORTED_KEYS in distirl/actors/sweep_metrics.py.)")
+    name, reporter = job
+    keys = ", ".join(sorted(reporter.reported))
+    raise ConfigError(f"key 'metric' in {source}: {cfg.metric!r} is not a number job {name!r} (base config {base}) "
+                      f"reports in its summary; it reports: {keys}. (If the job does report it, declare it in its "
+                      "Job's summary_keys in distirl/jobs/.)")
 
 
 def check_trials(cfg: SweepConfig, base: Path, fixed: list[str], resolve: ResolveFn, *,
@@ -250,8 +268,8 @@ def run_trial(config: dict[str, Any], *, train: TrainFn, base: str, fixed: list[
     path = train(base, sets, out=trials_dir)
     summary = json.loads((path / "summary.json").read_text())
     if metric not in summary:
-        raise KeyError(f"metric {metric!r} is not a summary key of {base}; keys: {sorted(summary)} (a key missing "
-                       "from REPORTED_KEYS in distirl/actors/sweep_metrics.py)")
+        raise KeyError(f"metric {metric!r} is not a summary key of {base}; keys: {sorted(summary)} (its job declares "
+                       "it in summary_keys but did not write it)")
     metrics = {k: v for k, v in summary.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
     metrics["run_dir"] = str(path)
     tune.report(metrics)
@@ -385,21 +403,3 @@ def run_sweep(file: str | Path, *, train: TrainFn, resolve: ResolveFn, bundles: 
     rows = trial_rows(cfg, grid)
     write_report(root, cfg, rows)
     return root
-
-
-def trial_rows(cfg: SweepConfig, grid: Any) -> list[dict[str, Any]]:
-    """One row per trial: its swept values, reported scalars, run folder and error (if any)."""
-    rows = []
-    for result in grid:
-        metrics = dict(result.metrics or {})
-        row: dict[str, Any] = {"trial_id": metrics.get("trial_id", "")}
-        row.update({k: result.config.get(k) for k in cfg.params})
-        row["error"] = "" if result.error is None else str(result.error).strip().splitlines()[-1][:300]
-        skip = {"trial_id", "run_dir", "config", "date", "hostname", "node_ip", "pid", "timestamp",
-                "time_this_iter_s", "time_total_s", "time_since_restore", "iterations_since_restore",
-                "training_iteration", "checkpoint_dir_name", "done"}
-        row.update({k: v for k, v in metrics.items() if k not in skip and not isinstance(v, dict)})
-        row["run_dir"] = metrics.get("run_dir", "")
-        rows.append(row)
-    rows.sort(key=lambda r: str(r["trial_id"]))
-    return rows

@@ -1,6 +1,7 @@
-"""The report of a finished sweep: ``trials.csv``, ``best.json``, ``heatmap.png`` and, for a ``scaling`` key,
-``scaling.png`` (``cfg`` is the sweep's :class:`~distirl.actors.sweep.SweepConfig`); a report that fails leaves its
-rows in ``trials-failed.csv`` and no ``trials.csv``."""
+"""The report of a finished sweep: a row per trial (:func:`trial_rows`), ``trials.csv``, ``best.json``,
+``heatmap.png`` and, for a ``scaling`` key, ``scaling.png`` (``cfg`` is the sweep's
+:class:`~distirl.actors.sweep.SweepConfig`); a report that fails leaves its rows in ``trials-failed.csv`` and no
+``trials.csv``."""
 from __future__ import annotations
 
 import csv
@@ -24,6 +25,24 @@ def override_text(key: str, value: Any) -> str:
     else:
         text = json.dumps(value)
     return f"{key}={text}"
+
+
+def trial_rows(cfg: Any, grid: Any) -> list[dict[str, Any]]:
+    """One row per trial of Tune's result ``grid``: swept values, reported scalars, run folder and error (if any)."""
+    rows = []
+    for result in grid:
+        metrics = dict(result.metrics or {})
+        row: dict[str, Any] = {"trial_id": metrics.get("trial_id", "")}
+        row.update({k: result.config.get(k) for k in cfg.params})
+        row["error"] = "" if result.error is None else str(result.error).strip().splitlines()[-1][:300]
+        skip = {"trial_id", "run_dir", "config", "date", "hostname", "node_ip", "pid", "timestamp",
+                "time_this_iter_s", "time_total_s", "time_since_restore", "iterations_since_restore",
+                "training_iteration", "checkpoint_dir_name", "done"}
+        row.update({k: v for k, v in metrics.items() if k not in skip and not isinstance(v, dict)})
+        row["run_dir"] = metrics.get("run_dir", "")
+        rows.append(row)
+    rows.sort(key=lambda r: str(r["trial_id"]))
+    return rows
 
 
 def _ok(row: dict[str, Any], metric: str) -> bool:

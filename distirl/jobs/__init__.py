@@ -1,12 +1,14 @@
 """Job registry: a YAML's ``job:`` key names one of these; each job module is imported lazily.
 
-A job module exposes ``JOB = Job(config_cls=..., run=...)``. ``config_cls`` is a frozen dataclass
-whose fields include ``job: str`` and ``run: RunConfig``; ``run(cfg, folder, ctx)`` trains or
-solves, logs through ``folder`` and returns the job's own summary keys (a dict of plain values).
+A job module exposes ``JOB = Job(config_cls=..., run=..., summary_keys=...)``. ``config_cls`` is a frozen
+dataclass whose fields include ``job: str`` and ``run: RunConfig``; ``run(cfg, folder, ctx)`` trains or
+solves, logs through ``folder`` and returns the job's own summary keys (a dict of plain values), and
+``summary_keys`` declares which of them are numbers (the metrics a sweep may name).
 A job that can continue a run with ``--resume`` says so with ``check_resume``; the others are refused.
 """
 from __future__ import annotations
 
+import fnmatch
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -14,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from distirl.config import ConfigError
+from distirl.runs import SUMMARY_NUMBERS
 
 #: job name -> module that defines ``JOB``
 JOB_MODULES: dict[str, str] = {
@@ -84,11 +87,24 @@ class Job:
     resolved config for ``--resume`` before anything is written (a ConfigError naming the file and what is wrong);
     None (the default): the job cannot resume, and :func:`~distirl.jobs.training.run_training` refuses ``--resume``
     before it touches the folder."""
+    summary_keys: tuple[str, ...] = ()
+    """The keys of ``run``'s summary that hold numbers, the metrics a sweep may name: a key, or an fnmatch pattern
+    with ``*`` for keys named after the config (a planner, a rejection reason). A key may be None in a run that has
+    no such figure. :data:`~distirl.runs.SUMMARY_NUMBERS` come with every job and need no declaration."""
 
     @property
     def resumable(self) -> bool:
         """Whether ``--resume`` can continue a run of this job."""
         return self.check_resume is not None
+
+    @property
+    def reported(self) -> tuple[str, ...]:
+        """Every summary number of this job: :data:`~distirl.runs.SUMMARY_NUMBERS`, then :attr:`summary_keys`."""
+        return (*SUMMARY_NUMBERS, *self.summary_keys)
+
+    def reports(self, key: str) -> bool:
+        """Whether ``key`` is a summary number of this job (one of :attr:`reported`, or matches a pattern there)."""
+        return any(fnmatch.fnmatchcase(key, k) if "*" in k else key == k for k in self.reported)
 
 
 def get_job(name: str, source: str = "<config>") -> Job:
@@ -97,6 +113,4 @@ def get_job(name: str, source: str = "<config>") -> Job:
         raise ConfigError(f"unknown job {name!r} (key 'job' in {source}); known jobs: {sorted(JOB_MODULES)}")
     module = importlib.import_module(JOB_MODULES[name])
     jobs = getattr(module, "JOBS", None)
-    if isinstance(jobs, dict):
-        return jobs[name]
-    return module.JOB
+    return jobs[name] if isinstance(jobs, dict) else module.JOB

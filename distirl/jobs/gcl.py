@@ -23,7 +23,9 @@ from distirl.irl.problem import IRLProblem
 from distirl.irl.reward_metrics import reward_correlation, score_reward
 from distirl.irl.tabular_demos import empirical_svf, expert_policy, sample_trajectories
 from distirl.jobs import Job
-from distirl.jobs.irl import DemoSection, EnvSection, make_world, plot_reward_maps
+from distirl.jobs.irl import DemoSection, EnvSection, make_world
+from distirl.jobs.irl_plots import plot_reward_maps
+from distirl.runs import STEP_KEYS
 
 
 def _default_maxent() -> MaxEntConfig:
@@ -92,4 +94,10 @@ def run(cfg: GCLJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
     }
 
 
-JOB = Job(config_cls=GCLJobConfig, run=run)
+SUMMARY_KEYS = (*STEP_KEYS, "evd", "evd_relative", "evd_ratio", "reward_correlation", "optimal_value", "maxent_evd",
+                "maxent_evd_ratio", "maxent_reward_correlation", "reward_correlation_with_maxent",
+                "visitation_evd_ratio", "n_demos", "learn_s", "maxent_learn_s", "n_states", "n_features",
+                "gcl_log_z", "gcl_ess", "gcl_discriminator_accuracy")
+"""The summary numbers of :func:`run` (``env_steps`` and the ``gcl_*`` figures are GCL's result summary)."""
+
+JOB = Job(config_cls=GCLJobConfig, run=run, summary_keys=SUMMARY_KEYS)

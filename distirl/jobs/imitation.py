@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from distirl.actors.resume import check_resume_checkpoint
-from distirl.actors.runner import RLJobConfig, run_rl_job
+from distirl.actors.runner import RL_SUMMARY_KEYS, RLJobConfig, run_rl_job
 from distirl.config import REPO_ROOT, ConfigError, RunConfig
 from distirl.data.demos import (
     MINARI_PREFIX,
@@ -47,7 +47,7 @@ from distirl.nets.policy import ActorCritic, PolicyConfig
 from distirl.nets.squashed import PolicyKind, make_policy
 from distirl.rl.evaluation import EvalConfig
 from distirl.rl.offpolicy import OFF_POLICY, policy_kind
-from distirl.runs import evaluations
+from distirl.runs import STEP_KEYS, evaluations
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class ImitationConfig:
     """Which demonstrations, how many, and how the policy starts."""
 
     demos: str = "data/demos/invertedpendulum-v5.npz"
-    """Demonstration file (.npz, see :mod:`distirl.data.demos`); relative paths resolve from the
+    """Demonstration file (.npz, see :mod:`distirl.data.demo_files`); relative paths resolve from the
     working directory, then from the repository root. ``minari:<dataset id>`` reads that dataset from the
     local Minari store (``MINARI_DATASETS_PATH``; never downloaded) and validates it the same way."""
     num_trajectories: int = 0
@@ -226,6 +226,19 @@ def scores(rows: list[dict[str, Any]], rand: float, expert: float, threshold: fl
     return out
 
 
+DISCRIMINATOR_KEYS = ("expert_acc", "policy_acc", "disc_loss")
+"""The reward learner's figures an adversarial job's summary carries (its last logged ones)."""
+BOTTLENECK_KEYS = ("kl", "beta")
+"""VAIL's too: the information bottleneck's KL and its multiplier."""
+IMITATION_KEYS = (*RL_SUMMARY_KEYS, "expert_return", "random_return", "demo_trajectories", "demo_transitions",
+                  "expert_transitions", "normalized_score", "best_normalized_score", "steps_to_0.9", "wall_s_to_0.9",
+                  *DISCRIMINATOR_KEYS)
+"""The summary numbers of :func:`run_imitation_job`."""
+BC_KEYS = (*STEP_KEYS, "eval_return", "bc_loss", "bc_nll", "bc_action_error", "expert_return", "random_return",
+           "fit_s", "normalized_score", "demo_trajectories")
+"""The summary numbers of :func:`run_bc_job` (the ``bc_*`` figures are :meth:`distirl.irl.bc.BC.fit`'s)."""
+
+
 def run_imitation_job(cfg: ImitationJobConfig, folder: Any, ctx: Any) -> dict[str, Any]:
     """Validate demos and checkpoint, wire the reward learner into the learner, train, score."""
     demos = load_job_demos(cfg.env, cfg.imitation)
@@ -257,7 +270,7 @@ def run_imitation_job(cfg: ImitationJobConfig, folder: Any, ctx: Any) -> dict[st
                    **scores(folder.rows, rand, expert_ret))
     last = {}
     for row in folder.rows:
-        last.update({k: v for k, v in row.items() if k in ("expert_acc", "policy_acc", "kl", "beta", "disc_loss")
+        last.update({k: v for k, v in row.items() if k in DISCRIMINATOR_KEYS + BOTTLENECK_KEYS
                      and isinstance(v, (int, float))})
     summary.update(last)
     folder.plot("eval_return", x="step", hlines={"expert": expert_ret, "random": rand},
@@ -363,6 +376,8 @@ def record(checkpoint: str | Path, *, episodes: int, out: str | Path | None = No
 JOBS = {name: Job(config_cls=ImitationJobConfig, run=run_imitation_job, workers="workers.num_workers",
                   check_resume=functools.partial(check_resume_checkpoint, reward_learner=lambda cfg: (
                       reward_learner_factory(cfg, expert_transitions(load_job_demos(cfg.env, cfg.imitation),
-                                                                     cfg.imitation, cfg.run.seed))())))
+                                                                     cfg.imitation, cfg.run.seed))())),
+                  summary_keys=IMITATION_KEYS + (BOTTLENECK_KEYS if name == "vail" else ()))
         for name in ("gail", "vail", "airl", "dac", "gcl_continuous")}
-JOBS["bc"] = Job(config_cls=BCJobConfig, run=run_bc_job)      # fits in one go: no check_resume, --resume is refused
+# bc fits in one go: no check_resume, --resume is refused
+JOBS["bc"] = Job(config_cls=BCJobConfig, run=run_bc_job, summary_keys=BC_KEYS)

@@ -27,6 +27,7 @@ from distirl.irl.result import IRLResult
 from distirl.irl.reward_metrics import score_reward
 from distirl.irl.tabular_demos import expert_policy, feature_counts, sample_trajectories
 from distirl.jobs import Job
+from distirl.jobs.irl_plots import plot_mountaincar_maps, plot_reward_maps, write_evd_curve
 from distirl.types import TabularDemonstrations
 
 
@@ -313,78 +314,6 @@ def run_mountaincar(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
     return summary
 
 
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def plot_reward_maps(path: Any, mdp: TabularMDP, reward: np.ndarray, n: int, title: str = "") -> None:
-    """Learned reward next to the true one, as N x N maps."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
-    for ax, data, name in ((axes[0], mdp.true_reward, "true reward"), (axes[1], reward, f"learned ({title})")):
-        im = ax.imshow(np.asarray(data).reshape(n, n), cmap="viridis")
-        ax.set_title(name)
-        fig.colorbar(im, ax=ax, fraction=0.046)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def plot_mountaincar_maps(path: Any, reward: np.ndarray, states: np.ndarray, title: str = "") -> None:
-    """Learned reward over (position, velocity) next to the expert's visitation (the true reward is -1)."""
-    plt = _pyplot()
-    visits = np.bincount(states.ravel(), minlength=401)[:400].reshape(20, 20)
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
-    for ax, data, name in ((axes[0], visits, "expert visits (true reward -1/step)"),
-                           (axes[1], reward[:400].reshape(20, 20), f"learned ({title})")):
-        im = ax.imshow(data, origin="lower", extent=(-1.2, 0.6, -0.07, 0.07), aspect="auto")
-        ax.set_xlabel("position")
-        ax.set_ylabel("velocity")
-        ax.set_title(name, fontsize=9)
-        fig.colorbar(im, ax=ax, fraction=0.046)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def write_evd_curve(folder_path: Any, rows: list[dict], title: str = "") -> list[dict[str, float]]:
-    """Write evd_table.csv (every run) and evd.png (mean +- std over seeds); return the means."""
-    import csv
-
-    with open(folder_path / "evd_table.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    counts = sorted({r["n_demos"] for r in rows})
-    means = []
-    for n in counts:
-        sel = [r for r in rows if r["n_demos"] == n]
-        means.append({"n_demos": n, **{k: float(np.nanmean([r[k] for r in sel]))
-                                       for k in ("evd", "evd_relative", "reward_correlation")},
-                      "evd_relative_std": float(np.nanstd([r["evd_relative"] for r in sel]))})
-    plt = _pyplot()
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
-    a1.errorbar(counts, [m["evd_relative"] for m in means], yerr=[m["evd_relative_std"] for m in means], marker="o")
-    a1.set_xscale("log")
-    a1.set_xlabel("demonstrations")
-    a1.set_ylabel("EVD / optimal value")
-    a1.axhline(0.05, color="grey", linestyle="--", linewidth=1)
-    a2.plot(counts, [m["reward_correlation"] for m in means], marker="o")
-    a2.set_xscale("log")
-    a2.set_xlabel("demonstrations")
-    a2.set_ylabel("Pearson r (learned, true)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(folder_path / "evd.png", dpi=100)
-    plt.close(fig)
-    return means
-
-
 def run(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
     """Entry point shared by the five IRL jobs."""
     try:
@@ -395,10 +324,19 @@ def run(cfg: Any, folder: Any, ctx: Any) -> dict[str, Any]:
         raise ConfigError(str(exc)) from None
 
 
+WORLD_KEYS = ("evd", "evd_relative", "reward_correlation", "optimal_value", "n_demos", "learn_s", "n_states",
+              "n_features")
+"""The summary numbers of a gridworld or objectworld run (:func:`run_tabular`)."""
+MOUNTAINCAR_KEYS = ("true_return", "true_return_std", "eval_episodes", "expert_return", "n_demos", "model_s",
+                    "learn_s", "eval_s", "model_transitions")
+"""The summary numbers of a MountainCar run (:func:`run_mountaincar`: every job but irl_linear)."""
+APP_KEYS = ("iterations", "rl_steps", "t", "feature_match_error", "true_return_*")
+"""APP's own (its result's summary) and, on MountainCar, ``true_return_<closest|last>``: the policy it did not pick."""
+
 JOBS = {
-    "irl_linear": Job(config_cls=LinearJobConfig, run=run),
-    "irl_app": Job(config_cls=APPJobConfig, run=run),
-    "irl_mmp": Job(config_cls=MMPJobConfig, run=run),
-    "irl_maxent": Job(config_cls=MaxEntJobConfig, run=run),
-    "irl_deep_maxent": Job(config_cls=DeepMaxEntJobConfig, run=run),
+    "irl_linear": Job(config_cls=LinearJobConfig, run=run, summary_keys=WORLD_KEYS),
+    "irl_app": Job(config_cls=APPJobConfig, run=run, summary_keys=WORLD_KEYS + MOUNTAINCAR_KEYS + APP_KEYS),
+    "irl_mmp": Job(config_cls=MMPJobConfig, run=run, summary_keys=WORLD_KEYS + MOUNTAINCAR_KEYS),
+    "irl_maxent": Job(config_cls=MaxEntJobConfig, run=run, summary_keys=WORLD_KEYS + MOUNTAINCAR_KEYS),
+    "irl_deep_maxent": Job(config_cls=DeepMaxEntJobConfig, run=run, summary_keys=WORLD_KEYS + MOUNTAINCAR_KEYS),
 }

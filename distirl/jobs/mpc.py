@@ -22,6 +22,7 @@ from distirl.planning.dynamics import DynamicsConfig, DynamicsModel, prediction_
 from distirl.planning.loop import Episode, LocalCollector, MBRLConfig, ModelBasedRL, as_pairs
 from distirl.planning.mpc import LocalPlanner, MPCController, PlannerConfig, check_action_bounds
 from distirl.planning.tasks import make_task
+from distirl.runs import STEP_KEYS
 
 
 @dataclass(frozen=True)
@@ -247,6 +248,19 @@ def run_mpc(cfg: MPCJobConfig, folder: Any, ctx: JobContext) -> dict[str, Any]:
     return summary
 
 
+PLANNING_KEYS = ("planning_ms_per_step", "planning_ms_per_plan", "candidates_per_s", "evaluations_per_plan")
+"""The keys of :func:`planning_stats`."""
+COLLECTOR_KEYS = ("dropped_messages", "rejected_*", "refused_handshakes", "received_messages", "admitted_episodes",
+                  "unexpected_episodes")
+"""The counters of the Ray episode collector (``RayCollector.counters``), in the summary of a run with
+``actors.rollout_workers > 0``."""
+SUMMARY_KEYS = (*STEP_KEYS, "eval_return", "eval_return_mean", "eval_return_std", "eval_terminated", "eval_env_steps",
+                *PLANNING_KEYS, "eval_wall_s", "train_wall_s", "model_one_step_mse", "error_horizon",
+                "train_transitions", "decisions_before_eval", "planner_actors", "rollout_workers", *COLLECTOR_KEYS,
+                "cartpole_held_upright_episodes")
+"""The summary numbers of :func:`run_mpc` (``cartpole_held_upright_episodes`` on CartpoleSwing)."""
+
+
 def planning_stats(episodes: list[Episode]) -> dict[str, float]:
     """Planning cost over ``episodes``: ms per decision step and per plan, candidates per second of planning."""
     ms = sum(e.plan_ms for e in episodes)
@@ -270,4 +284,4 @@ def cartpole_held(episodes: list[Episode], tol: float = 0.2) -> int:
     return sum(1 for e in episodes if not e.terminated and second_half_deviation(e) < tol)
 
 
-JOBS = {"mpc": Job(config_cls=MPCJobConfig, run=run_mpc, workers="actors.rollout_workers")}
+JOBS = {"mpc": Job(config_cls=MPCJobConfig, run=run_mpc, workers="actors.rollout_workers", summary_keys=SUMMARY_KEYS)}

@@ -14,6 +14,7 @@ import numpy as np
 from distirl.config import ConfigError, RunConfig
 from distirl.envs.easy21 import Easy21Model, check_dealer_stick, easy21_model
 from distirl.jobs import Job, JobContext
+from distirl.runs import STEP_KEYS
 from distirl.tabular.dp import DPConfig, DPResult, policy_iteration, value_iteration
 from distirl.tabular.exact import PolicyScore, score_policy
 from distirl.tabular.mc import MonteCarloConfig, MonteCarloControl
@@ -253,14 +254,24 @@ def run_dp(cfg: Easy21DPJob, folder: Any, ctx: JobContext) -> dict[str, Any]:
     }
 
 
+EASY21_KEYS = (*STEP_KEYS, "eval_return", "expected_return", "win_rate", "optimal_win_rate", "optimal_expected_return",
+               "episodes", "dealer_stick")
+"""The summary numbers of every Easy21 job (the exact score of its policy and of the optimum)."""
+LEARNER_KEYS = (*EASY21_KEYS, "episodes_to_target", "target_win_rate", "policy_agreement", "train_s", "episodes_per_s")
+"""The summary numbers of :func:`run_learner`."""
+DP_KEYS = (*EASY21_KEYS, "iterations", "solve_s", "gap_to_optimum", "max_value_gap_to_reference", "gamma")
+"""The summary numbers of :func:`run_dp`."""
+
+
 def _learner_job(config_cls: type, learner_cls: type) -> Job:
-    return Job(config_cls=config_cls, run=lambda cfg, folder, ctx: run_learner(cfg, folder, ctx, learner_cls))
+    return Job(config_cls=config_cls, run=lambda cfg, folder, ctx: run_learner(cfg, folder, ctx, learner_cls),
+               summary_keys=LEARNER_KEYS)
 
 
 JOBS: dict[str, Job] = {
     "easy21_qlearning": _learner_job(Easy21QLearningJob, QLearning),
     "easy21_mc": _learner_job(Easy21MCJob, MonteCarloControl),
     "easy21_sarsa_lambda": _learner_job(Easy21SarsaLambdaJob, SarsaLambda),
-    "easy21_policy_iteration": Job(config_cls=Easy21DPJob, run=run_dp),
-    "easy21_value_iteration": Job(config_cls=Easy21DPJob, run=run_dp),
+    "easy21_policy_iteration": Job(config_cls=Easy21DPJob, run=run_dp, summary_keys=DP_KEYS),
+    "easy21_value_iteration": Job(config_cls=Easy21DPJob, run=run_dp, summary_keys=DP_KEYS),
 }
