@@ -101,9 +101,10 @@ def relaxed_planning_graph(problem: StripsProblem, state: State) -> RelaxedPlann
     return RelaxedPlanningGraph(fact_level, op_level, depth)
 
 
-def relaxed_plan(problem: StripsProblem, state: State) -> list[int] | None:
-    """FF's relaxed plan from ``state``: operator indices in layer order (each applicable, deletes ignored, once
-    the earlier ones have added their atoms); None if the goal is unreachable even relaxed.
+def relaxed_plan_layers(problem: StripsProblem, state: State) -> tuple[list[list[int]], list[set[int]]] | None:
+    """FF's relaxed plan from ``state`` by layer: the operators chosen at each layer 0..top-1 and the goals set at
+    each layer 0..top (goal atoms and the preconditions of chosen operators, at their first level); None if the
+    goal is unreachable even relaxed.
 
     Backwards from the top layer, each open goal at layer i takes the achiever first applicable at layer i - 1
     whose preconditions are easiest (least sum of levels), and those preconditions become goals at their levels; a
@@ -131,7 +132,15 @@ def relaxed_plan(problem: StripsProblem, state: State) -> list[int] | None:
             for a in op.pre:
                 if graph.fact_level[a] > 0:
                     goals[graph.fact_level[a]].add(a)
-    return [i for layer in chosen for i in layer]
+    return chosen, goals
+
+
+def relaxed_plan(problem: StripsProblem, state: State) -> list[int] | None:
+    """FF's relaxed plan from ``state``: operator indices in layer order (each applicable, deletes ignored, once
+    the earlier ones have added their atoms); None if the goal is unreachable even relaxed
+    (:func:`relaxed_plan_layers`)."""
+    layers = relaxed_plan_layers(problem, state)
+    return None if layers is None else [i for layer in layers[0] for i in layer]
 
 
 def h_ff(problem: StripsProblem, state: State) -> float:
