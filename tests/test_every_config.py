@@ -19,7 +19,7 @@ POLICY = ["run.total_env_steps=1", "learner.train_batch_size=256", "env.num_envs
           "eval.episodes=1", "eval.every_updates=1000", "ppo.compile=false"]   # tests/test_ppo_update.py compiles
 SMOKE = {
     "ppo": POLICY, "trpo": POLICY, "reinforce": POLICY, "gail": POLICY, "vail": POLICY, "airl": POLICY,
-    "gcl_continuous": POLICY,
+    "gcl_continuous": POLICY, "pcl": POLICY,
     "sac": POLICY + ["sac.learning_starts=64", "sac.batch_size=32"],
     "td3": POLICY + ["td3.learning_starts=64", "td3.batch_size=32"],
     "dac": POLICY + ["sac.learning_starts=64", "sac.batch_size=32"],

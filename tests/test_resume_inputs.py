@@ -23,7 +23,7 @@ from distirl.nets.checkpoint import checkpoint_bytes, load_checkpoint
 from distirl.rl.learner import Learner
 
 SERIAL = JobContext(serial=True, progress=False)
-RESUMABLE = {"ppo", "trpo", "reinforce", "sac", "td3", "gail", "vail", "airl", "dac", "gcl_continuous"}
+RESUMABLE = {"ppo", "trpo", "reinforce", "sac", "td3", "pcl", "gail", "vail", "airl", "dac", "gcl_continuous"}
 """The jobs on the actor-learner spine, whose checkpoints hold everything a run continues from."""
 KEPT = ("config.yaml", "metrics.csv", "summary.json", "checkpoints/last.pt")
 

@@ -14,6 +14,7 @@ from distirl.lifecycle import previous_path
 from distirl.nets.checkpoint import CheckpointError, check_keys, load_checkpoint, restore_section
 from distirl.rl.learner import Learner
 from distirl.rl.offpolicy import OFF_POLICY, OffPolicyLearner
+from distirl.rl.pcl_learner import PCLLearner
 
 
 def read_checkpoint(ckpt: Path) -> tuple[bytes, dict[str, Any]]:
@@ -51,6 +52,8 @@ def check_resume_checkpoint(cfg: Any, folder: Path, *,
         if algorithm in OFF_POLICY:
             OffPolicyLearner.check_state_tree(tree, source, algorithm=algorithm,
                                               reward_learner=reward_learner is not None)
+        elif algorithm == "pcl":
+            PCLLearner.check_state_tree(tree, source, reward_learner=reward_learner is not None)
         else:
             Learner.check_state_tree(tree, source, reward_learner=reward_learner is not None)
         _check_sampling_section(tree, source)
@@ -110,6 +113,14 @@ def _check_fits_networks(cfg: Any, tree: dict[str, Any], source: str,
             return
         policy = ActorCritic(obs_space, act_space, cfg.policy)
         fits("weights", policy.set_weights, tree)
+        if algorithm == "pcl":
+            from distirl.rl.path_replay import restored_replay
+            from distirl.rl.pcl import PCL
+
+            fits("pcl", PCL(policy, cfg.pcl).load_state, tree)
+            if "replay" in tree:
+                fits("replay", lambda state: restored_replay(state, cfg.pcl.replay_capacity, policy.obs_dim), tree)
+            return
         algo = (TRPO(policy, cfg.trpo) if algorithm == "trpo" else REINFORCE(policy, cfg.reinforce)
                 if algorithm == "reinforce" else PPO(policy, cfg.ppo))
         saved = tree["optimizer"].get("param_groups")

@@ -22,6 +22,8 @@ from distirl.rl.admission import FragmentSpec
 from distirl.rl.evaluation import EvalConfig
 from distirl.rl.learner import LearnerConfig
 from distirl.rl.offpolicy import OFF_POLICY, policy_kind
+from distirl.rl.pcl import PCLConfig
+from distirl.rl.pcl_learner import check_pcl_env
 from distirl.rl.ppo import PPOConfig
 from distirl.rl.reinforce import ReinforceConfig
 from distirl.rl.rollout import RolloutConfig
@@ -65,14 +67,14 @@ class WorkersConfig:
                              f"workers.stall_timeout_s ({self.stall_timeout_s})")
 
 
-POLICY_SECTIONS = ("ppo", "trpo", "reinforce", "sac", "td3")
+POLICY_SECTIONS = ("ppo", "trpo", "reinforce", "sac", "td3", "pcl")
 """Config sections of the policy optimisers, each named like the ``learner.algorithm`` that uses it."""
 
 
 @dataclass(frozen=True)
 class RLJobConfig:
-    """A policy-optimisation job: PPO, TRPO, REINFORCE, SAC or TD3 (``learner.algorithm``) on one environment with N
-    rollout workers."""
+    """A policy-optimisation job: PPO, TRPO, REINFORCE, SAC, TD3 or PCL (``learner.algorithm``) on one environment
+    with N rollout workers."""
 
     job: str = "ppo"
     run: RunConfig = RunConfig()
@@ -83,6 +85,7 @@ class RLJobConfig:
     reinforce: ReinforceConfig = ReinforceConfig()
     sac: SACConfig = SACConfig()
     td3: TD3Config = TD3Config()
+    pcl: PCLConfig = PCLConfig()
     rollout: RolloutConfig = RolloutConfig()
     learner: LearnerConfig = LearnerConfig()
     eval: EvalConfig = EvalConfig()
@@ -90,7 +93,7 @@ class RLJobConfig:
     workers: WorkersConfig = WorkersConfig()
 
     def __post_init__(self) -> None:
-        if self.job in ("trpo", "reinforce", "sac", "td3") and self.learner.algorithm != self.job:
+        if self.job in ("trpo", "reinforce", "sac", "td3", "pcl") and self.learner.algorithm != self.job:
             raise ValueError(f"job {self.job!r} needs learner.algorithm: {self.job}, got {self.learner.algorithm!r}")
 
     def unused_sections(self) -> dict[str, str]:
@@ -117,8 +120,9 @@ def backend_kwargs(cfg: RLJobConfig, num_workers: int,
     ``learner_extra`` adds learner arguments (reward learner factory, expert data, policy warm start)."""
     algorithm = cfg.learner.algorithm
     off_policy = algorithm in OFF_POLICY
-    sections = {algorithm: getattr(cfg, algorithm)} if off_policy else dict(ppo=cfg.ppo, trpo=cfg.trpo,
-                                                                                reinforce=cfg.reinforce)
+    own_section = off_policy or algorithm == "pcl"
+    sections = {algorithm: getattr(cfg, algorithm)} if own_section else dict(ppo=cfg.ppo, trpo=cfg.trpo,
+                                                                             reinforce=cfg.reinforce)
     learner_kwargs = dict(env=cfg.env, policy=cfg.policy, learner=cfg.learner, evaluation=cfg.eval,
                           seed=cfg.run.seed, **sections, **(learner_extra or {}))
     random_steps = math.ceil(getattr(cfg, algorithm).learning_starts / num_workers) if off_policy else 0
@@ -388,6 +392,8 @@ def run_rl_job(cfg: RLJobConfig, folder: Any, ctx: Any, learner_extra: dict[str,
     Callers validate their inputs (demonstrations, checkpoints) before this starts any actor."""
     if cfg.learner.algorithm in OFF_POLICY:
         check_off_policy_env(cfg)
+    if cfg.learner.algorithm == "pcl":
+        check_pcl_env(cfg.env)
     if ctx.resume is not None:
         check_unfinished(cfg, folder.rows)
     num_workers = ctx.num_workers(cfg.workers.num_workers)

@@ -25,6 +25,7 @@ JOB_MODULES: dict[str, str] = {
     "reinforce": "distirl.jobs.rl",
     "sac": "distirl.jobs.rl",
     "td3": "distirl.jobs.rl",
+    "pcl": "distirl.jobs.rl",
     "gail": "distirl.jobs.imitation",
     "vail": "distirl.jobs.imitation",
     "airl": "distirl.jobs.imitation",

@@ -98,6 +98,9 @@ class ImitationJobConfig(RLJobConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         off_policy = self.learner.algorithm in OFF_POLICY
+        if self.learner.algorithm == "pcl":
+            raise ValueError(f"job {self.job!r} cannot train learner.algorithm: pcl (the PCL learner takes no "
+                             "reward learner); use job: pcl")
         if self.job == "dac" and not off_policy:
             raise ValueError(f"job 'dac' needs learner.algorithm: sac or td3, got {self.learner.algorithm!r}")
         if self.job != "dac" and off_policy:

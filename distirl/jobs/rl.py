@@ -5,4 +5,4 @@ from distirl.jobs import Job
 
 JOBS = {name: Job(config_cls=RLJobConfig, run=run_rl_job, workers="workers.num_workers",
                   check_resume=check_resume_checkpoint, summary_keys=RL_SUMMARY_KEYS)
-        for name in ("ppo", "trpo", "reinforce", "sac", "td3")}
+        for name in ("ppo", "trpo", "reinforce", "sac", "td3", "pcl")}

@@ -77,9 +77,9 @@ class RewardLearner(Protocol):
 class LearnerConfig:
     """Batching and staleness rules of the learner."""
 
-    algorithm: Literal["ppo", "trpo", "reinforce", "sac", "td3"] = "ppo"
+    algorithm: Literal["ppo", "trpo", "reinforce", "sac", "td3", "pcl"] = "ppo"
     """Policy optimiser: ``ppo``, ``trpo`` or ``reinforce`` (on-policy), ``sac`` or ``td3`` (off-policy, replay
-    buffer)."""
+    buffer), ``pcl`` (path consistency learning on new and replayed paths; discrete actions)."""
     train_batch_size: int = 4096
     """Environment steps per update (whole fragments are taken, so a batch may be slightly larger)."""
     max_policy_lag: int = 1

@@ -27,6 +27,7 @@ from distirl.rl.batch import reward_transitions
 from distirl.rl.evaluation import EvalConfig, evaluate_policy
 from distirl.rl.learner import Learner, LearnerConfig, RewardLearner
 from distirl.rl.offpolicy_config import OffPolicyConfig, halved_lr
+from distirl.rl.pcl_learner import PCLLearner
 from distirl.rl.replay import FIELDS, ReplayBuffer
 from distirl.rl.rollback import StatePart, UpdateGuard, tree_finite
 from distirl.rl.sac import SAC, SACConfig
@@ -259,9 +260,11 @@ class OffPolicyLearner:
             restore_section(source, "reward_learner", self.reward_learner.load_state, ckpt)
 
 
-def make_learner(**kwargs: Any) -> Learner | OffPolicyLearner:
-    """The learner ``learner.algorithm`` names: :class:`OffPolicyLearner` for ``sac`` and ``td3``, else the on-policy
-    one."""
+def make_learner(**kwargs: Any) -> Learner | OffPolicyLearner | PCLLearner:
+    """The learner ``learner.algorithm`` names: :class:`OffPolicyLearner` for ``sac`` and ``td3``,
+    :class:`~distirl.rl.pcl_learner.PCLLearner` for ``pcl``, else the on-policy one."""
     if kwargs["learner"].algorithm in OFF_POLICY:
         return OffPolicyLearner(**kwargs)
+    if kwargs["learner"].algorithm == "pcl":
+        return PCLLearner(**kwargs)
     return Learner(**kwargs)
