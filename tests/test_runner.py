@@ -135,7 +135,7 @@ def test_learner_drops_fragments_older_than_max_policy_lag():
 
 
 def test_best_logged_eval_names_the_evaluated_policy():
-    from distirl.actors.runner import best_logged_eval
+    from distirl.actors.evaluations import best_logged_eval
 
     rows = [{"step": 100, "env_steps": 100, "policy_version": 1, "eval_return": 5.0},
             {"step": 300, "env_steps": 300, "policy_version": 3, "eval_return": 9.0, "eval_env_steps": 200,
