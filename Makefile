@@ -18,7 +18,7 @@ run: install
 	$(PY) launch.py --workers 2
 
 # Two pytest workers: every Ray test runs on one of them, in turn (tests/conftest.py), the rest on the other.
-PYTEST := $(PY) -m pytest -x -q -n 2 --dist loadgroup
+PYTEST := $(PY) -m pytest -x -q -n 2 --dist loadgroup --durations=15
 
 test: install
 	$(PYTEST)
