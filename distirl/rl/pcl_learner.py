@@ -58,9 +58,8 @@ class PCLLearner:
         keep_heap()
         torch.manual_seed(seed)
         self.env_config, self.config, self.pcl, self.eval_config, self.seed = env, learner, pcl, evaluation, seed
+        check_pcl_env(env)
         obs_space, act_space = spaces_of(env)
-        if not isinstance(act_space, gym.spaces.Discrete):
-            raise ValueError(f"learner.algorithm: pcl needs a Discrete action space, got {act_space}")
         self.device = resolve_device(learner.device)
         self.policy = ActorCritic(obs_space, act_space, policy).to(self.device)
         self.algorithm = PCL(self.policy, pcl)
